@@ -1,0 +1,505 @@
+"""One typed configuration for the whole tracker, with the paper's appendix values as defaults.
+
+Every tunable number used by an algorithm lives here, grouped by the concept that uses it.
+Defaults follow Kim & Sentis, appendix tables ("Parameters for Particle Filter" and
+"Parameters for POMDP") where the paper gives a value; where it gives none, the field's
+docstring says where the default comes from.
+
+Load and save as TOML::
+
+    cfg = TrackerConfig.load("assets/config/default.toml")
+    cfg.save("my.toml")
+    cfg = TrackerConfig.from_dict({"particles": {"num_particles": 5000}})
+
+Unknown keys and out-of-range values raise :class:`ConfigError` naming the dotted key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
+__all__ = [
+    "ConfigError",
+    "ParticleFilterConfig",
+    "SensorConfig",
+    "MotionConfig",
+    "ContextConfig",
+    "PlannerConfig",
+    "ViewSelectionConfig",
+    "ExecutorConfig",
+    "RobotLimits",
+    "HeadChain",
+    "CameraConfig",
+    "AgentConfig",
+    "TrackerConfig",
+]
+
+
+class ConfigError(ValueError):
+    """A configuration key is unknown, of the wrong type, or out of range.
+
+    The message always starts with the dotted key, e.g. ``particles.num_particles``.
+    """
+
+
+def _range(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False, hi_open: bool = False) -> dict:
+    return {"range": (lo, hi, lo_open, hi_open)}
+
+
+def _check_value(key: str, value: Any, meta: Mapping[str, Any]) -> None:
+    if "range" not in meta:
+        return
+    lo, hi, lo_open, hi_open = meta["range"]
+    values = value if isinstance(value, (list, tuple)) else [value]
+    for v in _flatten(values):
+        if not isinstance(v, (int, float)) or isinstance(v, bool):
+            raise ConfigError(f"{key}: expected a number, got {v!r}")
+        if not math.isfinite(v):
+            raise ConfigError(f"{key}: must be finite, got {v!r}")
+        if lo is not None and (v < lo or (lo_open and v == lo)):
+            raise ConfigError(f"{key}: {v!r} is below the allowed minimum {'>' if lo_open else '>='} {lo}")
+        if hi is not None and (v > hi or (hi_open and v == hi)):
+            raise ConfigError(f"{key}: {v!r} is above the allowed maximum {'<' if hi_open else '<='} {hi}")
+
+
+def _flatten(values):
+    for v in values:
+        if isinstance(v, (list, tuple)):
+            yield from _flatten(v)
+        else:
+            yield v
+
+
+class _Section:
+    """Mixin: validation on construction, conversion from/to plain dicts."""
+
+    def __post_init__(self) -> None:
+        self.validate(prefix=type(self).__name__)
+
+    def validate(self, prefix: str) -> None:
+        hints = typing.get_type_hints(type(self))
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            key = f"{prefix}.{f.name}"
+            value = getattr(self, f.name)
+            hint = hints[f.name]
+            if typing.get_origin(hint) is Literal:
+                if value not in typing.get_args(hint):
+                    raise ConfigError(f"{key}: {value!r} is not one of {list(typing.get_args(hint))}")
+            elif hint is int and (not isinstance(value, int) or isinstance(value, bool)):
+                raise ConfigError(f"{key}: expected an integer, got {value!r}")
+            elif hint is bool and not isinstance(value, bool):
+                raise ConfigError(f"{key}: expected true or false, got {value!r}")
+            elif hint is float and (not isinstance(value, (int, float)) or isinstance(value, bool)):
+                raise ConfigError(f"{key}: expected a number, got {value!r}")
+            _check_value(key, value, f.metadata)
+        self._check(prefix)
+
+    def _check(self, prefix: str) -> None:
+        """Cross-field checks; sections override."""
+
+    @classmethod
+    def _from_dict(cls, data: Mapping[str, Any], prefix: str):
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"{prefix}: expected a table, got {type(data).__name__}")
+        hints = typing.get_type_hints(cls)
+        names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ConfigError(f"{prefix}.{unknown[0]}: unknown key (known: {', '.join(sorted(names))})")
+        kwargs: dict[str, Any] = {}
+        for name, value in data.items():
+            hint = hints[name]
+            key = f"{prefix}.{name}"
+            if isinstance(hint, type) and issubclass(hint, _Section):
+                kwargs[name] = hint._from_dict(value, key)
+            elif hint is float and isinstance(value, int) and not isinstance(value, bool):
+                kwargs[name] = float(value)
+            elif typing.get_origin(hint) is tuple:
+                if not isinstance(value, (list, tuple)):
+                    raise ConfigError(f"{key}: expected an array, got {value!r}")
+                kwargs[name] = _to_tuple(value)
+            else:
+                kwargs[name] = value
+        try:
+            obj = cls(**kwargs)
+        except ConfigError as err:
+            # Re-raise with the dotted path instead of the class name.
+            msg = str(err)
+            head, _, rest = msg.partition(".")
+            raise ConfigError(f"{prefix}.{rest}" if head == cls.__name__ else msg) from None
+        return obj
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            value = getattr(self, f.name)
+            out[f.name] = value.to_dict() if isinstance(value, _Section) else _to_list(value)
+        return out
+
+
+def _to_tuple(value):
+    return tuple(_to_tuple(v) if isinstance(v, (list, tuple)) else (float(v) if isinstance(v, int) and not isinstance(v, bool) else v) for v in value)
+
+
+def _to_list(value):
+    if isinstance(value, tuple):
+        return [_to_list(v) for v in value]
+    return value
+
+
+@dataclass(frozen=True)
+class ParticleFilterConfig(_Section):
+    """Particle filter over the target's 3D position (paper section 2.3, appendix table)."""
+
+    num_particles: int = field(default=2000, metadata=_range(1, 10_000_000))
+    """N_total: number of particles (appendix: 2000)."""
+    ess_threshold: float = field(default=1000.0, metadata=_range(0.0))
+    """N_ESS: resample when the effective sample size falls below this (appendix: 1000)."""
+    resampling: Literal["residual", "systematic"] = "residual"
+    """Resampling scheme; the paper uses the residual method."""
+    injection_fraction: float = field(default=0.01, metadata=_range(0.0, 0.5))
+    """Share of particles redrawn from the context prior at each resampling, against degeneracy."""
+
+
+@dataclass(frozen=True)
+class SensorConfig(_Section):
+    """FOV-cone sensor model of eq. 13 and the depth coefficient of eq. 32."""
+
+    fov_horizontal_deg: float = field(default=58.0, metadata=_range(1.0, 179.0))
+    """Horizontal field of view (Xtion: 58 deg)."""
+    fov_vertical_deg: float = field(default=45.0, metadata=_range(1.0, 179.0))
+    """Vertical field of view (Xtion: 45 deg)."""
+    d_min: float = field(default=0.4, metadata=_range(0.0))
+    """Closest range at which the depth camera sees anything (Xtion: about 0.4 m)."""
+    d_max: float = field(default=10.0, metadata=_range(0.0, lo_open=True))
+    """d_max: maximum distance at which targets are recognised (appendix: 10 m)."""
+    p_d: float = field(default=0.95, metadata=_range(0.0, 1.0))
+    """p_d: true-positive detection probability inside the FOV (appendix: 0.95)."""
+    p_e: float = field(default=0.05, metadata=_range(0.0, 1.0, hi_open=True))
+    """p_e: probability of a (false) detection when the target is outside the FOV (not given)."""
+    detection_variance: float = field(default=0.25, metadata=_range(0.0, lo_open=True))
+    """Sigma: isotropic variance (m^2) of a target detection's 3D point (appendix: 0.25)."""
+    depth_slope: float = field(default=2.0, metadata=_range(0.0))
+    """beta of eq. 32: slope of the logistic drop of recognition with distance (not given)."""
+    occlusion_margin: float = field(default=0.15, metadata=_range(0.0))
+    """A particle counts as hidden when the measured depth at its pixel is this much nearer."""
+
+
+@dataclass(frozen=True)
+class MotionConfig(_Section):
+    """Context-conditioned hybrid motion model, eq. 3-6 and 35-37."""
+
+    sigma_x2: float = field(default=0.05, metadata=_range(0.0, lo_open=True))
+    """sigma_x^2 of the Visible prediction, eq. 35 (appendix: 0.05)."""
+    sigma_occ2: float = field(default=0.15, metadata=_range(0.0, lo_open=True))
+    """sigma_occ^2 of the Occluded prediction, eq. 36 (appendix: 0.15)."""
+    sigma_human2: float = field(default=0.5, metadata=_range(0.0, lo_open=True))
+    """sigma_human^2 of the Disappearance prediction, eq. 37 (appendix: 0.5)."""
+    delta_offset: float = field(default=0.35, metadata=_range(0.0))
+    """delta_offset: distance behind the occluder where the target is expected (appendix: 0.35 m)."""
+    irrecoverable_sigma2: float = field(default=4.0, metadata=_range(0.0, lo_open=True))
+    """Variance (m^2) of the broad Irrecoverable prior around the last estimate (not given)."""
+    velocity_decay: float = field(default=0.5, metadata=_range(0.0, 1.0))
+    """Per-second decay of the velocity estimate while the target is unseen (not given)."""
+    max_target_speed: float = field(default=2.0, metadata=_range(0.0))
+    """Speeds above this (m/s) in the velocity estimate are clipped (not given)."""
+    target_height_range: tuple[float, float] = field(default=(0.0, 2.0), metadata=_range(-10.0, 10.0))
+    """Heights (m) a target can have; predictions are clipped to this band."""
+
+
+@dataclass(frozen=True)
+class ContextConfig(_Section):
+    """Context model: features (eq. 28-31), observation model and transitions (fig. 4, eq. 22-23, 27).
+
+    States are ordered (Visible, Occluded, Disappearance, Irrecoverable); actions (Track, Search,
+    ActiveMove).
+    """
+
+    lambda_or: float = field(default=0.2, metadata=_range(0.0, 1.0))
+    """lambda_OR: overlap ratio above which a bbox is taken to occlude the target (eq. 28)."""
+    lambda_depth: float = field(default=0.3, metadata=_range(0.0))
+    """lambda_depth: depth drop (m) inside the last target bbox that signals an occluder (eq. 30)."""
+    depth_window_s: float = field(default=1.0, metadata=_range(0.0, lo_open=True))
+    """Delta T of eq. 29: window (s) of the average target depth."""
+    feature_memory_s: float = field(default=3.0, metadata=_range(0.0))
+    """How long after a loss the last target bbox is still used for overlap/depth features."""
+    observation_table: tuple[tuple[float, ...], ...] = field(
+        default=(
+            # p(theta_i = 1 | s) for s = V, O, D, I
+            (0.95, 0.03, 0.03, 0.03),  # theta_Target
+            (0.05, 0.70, 0.05, 0.05),  # theta_OR
+            (0.05, 0.70, 0.08, 0.08),  # theta_Depth
+            (0.40, 0.40, 0.75, 0.20),  # theta_Human
+        ),
+        metadata=_range(1e-6, 1.0 - 1e-6),
+    )
+    """Rows theta_Target, theta_OR, theta_Depth, theta_Human; columns V, O, D, I: p(theta_i=1|s)."""
+    transition_track: tuple[tuple[float, ...], ...] = field(
+        default=(
+            (0.90, 0.04, 0.05, 0.01),
+            (0.10, 0.80, 0.08, 0.02),
+            (0.10, 0.08, 0.80, 0.02),
+            (0.02, 0.02, 0.02, 0.94),
+        ),
+        metadata=_range(0.0, 1.0),
+    )
+    """T(s, Track, s'): row s, column s'."""
+    transition_search: tuple[tuple[float, ...], ...] = field(
+        default=(
+            (0.85, 0.05, 0.08, 0.02),
+            (0.15, 0.70, 0.12, 0.03),
+            (0.35, 0.05, 0.55, 0.05),
+            (0.10, 0.02, 0.08, 0.80),
+        ),
+        metadata=_range(0.0, 1.0),
+    )
+    """T(s, Search, s'): a search is what recovers a Disappearance."""
+    transition_active_move: tuple[tuple[float, ...], ...] = field(
+        default=(
+            (0.88, 0.06, 0.05, 0.01),
+            (0.45, 0.40, 0.12, 0.03),
+            (0.10, 0.10, 0.75, 0.05),
+            (0.05, 0.02, 0.03, 0.90),
+        ),
+        metadata=_range(0.0, 1.0),
+    )
+    """T(s, ActiveMove, s'): a move to q* is what recovers an Occlusion."""
+    per_frame_transition_scale: float = field(default=0.05, metadata=_range(0.0, 1.0))
+    """Fraction of an action's transition applied per frame while the action runs (eq. 27 uses 0)."""
+    belief_floor: float = field(default=1e-4, metadata=_range(0.0, 0.1))
+    """Each context probability is kept at least this large, so no state becomes impossible."""
+    irrecoverable_timeout_s: float = field(default=60.0, metadata=_range(0.0, lo_open=True))
+    """Failure mode: target not re-located within this time -> Irrecoverable (paper: 1 min)."""
+
+    def _check(self, prefix: str) -> None:
+        if len(self.observation_table) != 4 or any(len(r) != 4 for r in self.observation_table):
+            raise ConfigError(f"{prefix}.observation_table: must be 4 rows x 4 columns")
+        for name in ("transition_track", "transition_search", "transition_active_move"):
+            m = getattr(self, name)
+            if len(m) != 4 or any(len(r) != 4 for r in m):
+                raise ConfigError(f"{prefix}.{name}: must be 4 rows x 4 columns")
+            for i, row in enumerate(m):
+                if abs(sum(row) - 1.0) > 1e-6:
+                    raise ConfigError(f"{prefix}.{name}: row {i} sums to {sum(row):.6f}, not 1")
+
+
+@dataclass(frozen=True)
+class PlannerConfig(_Section):
+    """High-level POMDP (section 3.3) and its online solver (AR-DESPOT, Ye et al. 2017)."""
+
+    method: Literal["despot", "pomcp", "greedy", "passive"] = "despot"
+    """Which decision method the agent uses; baselines are chosen by name."""
+    num_scenarios: int = field(default=100, metadata=_range(1, 100_000))
+    """K: sampled scenarios of the determinised sparse tree."""
+    max_depth: int = field(default=20, metadata=_range(1, 1000))
+    """D: maximum depth of the search tree."""
+    regularization: float = field(default=0.01, metadata=_range(0.0))
+    """lambda: DESPOT's regularisation (pruning) constant."""
+    xi: float = field(default=0.95, metadata=_range(0.0, 1.0))
+    """xi: target gap reduction factor of the weighted excess uncertainty."""
+    gamma: float = field(default=0.9, metadata=_range(0.0, 1.0, hi_open=True))
+    """gamma: discount factor (appendix: 0.9)."""
+    psi: float = field(default=0.1, metadata=_range(0.0))
+    """psi: coefficient normalising information gain in the reward, eq. 34 (appendix: 0.1)."""
+    reward_visible: float = field(default=10.0)
+    """R: positive reward for re-targeting, eq. 34 (appendix: 10)."""
+    time_budget_s: float = field(default=0.2, metadata=_range(0.0, lo_open=True))
+    """Wall-clock budget of one decision."""
+    max_trials: int = field(default=0, metadata=_range(0))
+    """If > 0, stop after this many trials (deterministic); 0 means time budget only."""
+    grid_resolution: float = field(default=0.5, metadata=_range(0.05))
+    """Cell size (m) of the 2D grid of robot and target cells in the context POMDP states."""
+    pomcp_exploration: float = field(default=10.0, metadata=_range(0.0))
+    """UCB exploration constant of the POMCP baseline."""
+
+
+@dataclass(frozen=True)
+class ViewSelectionConfig(_Section):
+    """Next sensor configuration q* = argmax J = IG - travel - perception (eq. 17-21)."""
+
+    num_candidates: int = field(default=256, metadata=_range(1, 100_000))
+    """Candidate configurations scored in one vectorised pass."""
+    base_reach: float = field(default=2.5, metadata=_range(0.0))
+    """Candidate base positions are sampled within this radius (m) of the robot and of the estimate."""
+    travel_weight: float = field(default=0.05, metadata=_range(0.0))
+    """beta of eq. 19."""
+    travel_q: tuple[float, float, float, float, float] = field(default=(1.0, 1.0, 0.3, 0.05, 0.05), metadata=_range(0.0))
+    """Diagonal of Q in eq. 19, for (x, y, theta, pan, tilt)."""
+    perception_weight: float = field(default=0.02, metadata=_range(0.0))
+    """gamma of eq. 20 (the utility's, not the POMDP's discount)."""
+    working_distance: float = field(default=1.3, metadata=_range(0.0))
+    """Preferred distance (m) from camera to target; eq. 20 penalises deviation from it."""
+    refine_iterations: int = field(default=2, metadata=_range(0, 100))
+    """Greedy refinement rounds around the best samples."""
+    refine_samples: int = field(default=32, metadata=_range(1, 10_000))
+    """Samples per refinement round."""
+    refine_sigma: tuple[float, float, float] = field(default=(0.3, 0.3, 0.3), metadata=_range(0.0))
+    """Perturbation scale of (x, y, theta) in refinement."""
+    robot_radius: float = field(default=0.25, metadata=_range(0.0))
+    """Footprint radius (m) used to keep candidate bases out of furniture (HSR: about 0.22 m)."""
+
+
+@dataclass(frozen=True)
+class ExecutorConfig(_Section):
+    """The three actions' executors: Track, ActiveMove, Search."""
+
+    head_gain: float = field(default=3.0, metadata=_range(0.0))
+    """Proportional gain from angular error to head velocity."""
+    base_gain: float = field(default=1.0, metadata=_range(0.0))
+    """Proportional gain from position error to base velocity."""
+    yaw_gain: float = field(default=1.5, metadata=_range(0.0))
+    """Proportional gain from heading error to base yaw rate."""
+    track_distance: float = field(default=1.3, metadata=_range(0.0))
+    """Track keeps the base this far (m) from the target."""
+    track_distance_tolerance: float = field(default=0.5, metadata=_range(0.0))
+    """Track moves the base only when off the working distance by more than this."""
+    goal_tolerance: float = field(default=0.15, metadata=_range(0.0))
+    """ActiveMove/Search goal reached within this distance (m)."""
+    yaw_tolerance: float = field(default=0.15, metadata=_range(0.0))
+    """Goal heading reached within this angle (rad)."""
+    look_duration_s: float = field(default=2.0, metadata=_range(0.0))
+    """After arriving, ActiveMove and Search look this long before reporting failure."""
+    action_timeout_s: float = field(default=20.0, metadata=_range(0.0, lo_open=True))
+    """An action that has not succeeded after this long reports failure."""
+    search_scan_rate: float = field(default=0.6, metadata=_range(0.0))
+    """Yaw rate (rad/s) of the base while scanning for people."""
+    search_person_distance: float = field(default=1.0, metadata=_range(0.0))
+    """Search drives to this distance (m) of a detected person, then looks around them."""
+    success_frames: int = field(default=3, metadata=_range(1))
+    """Consecutive target detections that make an action succeed."""
+
+
+@dataclass(frozen=True)
+class RobotLimits(_Section):
+    """Joint, velocity and acceleration limits of the HSR (shared/reference/hsr_ros2.md)."""
+
+    pan_min: float = -3.84
+    pan_max: float = 1.75
+    tilt_min: float = -1.57
+    tilt_max: float = 0.52
+    """Positive tilt looks up."""
+    head_velocity: float = field(default=1.0, metadata=_range(0.0))
+    """rad/s, both head joints."""
+    base_linear_velocity: float = field(default=0.22, metadata=_range(0.0))
+    """m/s, design maximum of the omni base."""
+    base_angular_velocity: float = field(default=0.5, metadata=_range(0.0))
+    """rad/s (Toyota navigation's value)."""
+    base_linear_acceleration: float = field(default=0.5, metadata=_range(0.0, lo_open=True))
+    """m/s^2 (not published; a conservative value)."""
+    base_angular_acceleration: float = field(default=1.0, metadata=_range(0.0, lo_open=True))
+    """rad/s^2 (not published; a conservative value)."""
+
+    def _check(self, prefix: str) -> None:
+        if self.pan_min >= self.pan_max:
+            raise ConfigError(f"{prefix}.pan_min: must be below pan_max")
+        if self.tilt_min >= self.tilt_max:
+            raise ConfigError(f"{prefix}.tilt_min: must be below tilt_max")
+
+
+@dataclass(frozen=True)
+class HeadChain(_Section):
+    """Fixed kinematic chain base_footprint -> head_pan -> head_tilt -> camera (HSR URDF).
+
+    The pan and tilt joint offsets are the HSR's with the torso lift at zero (approximate);
+    the camera offset is the URDF's head_tilt_link -> head_rgbd_sensor_link.
+    """
+
+    pan_joint_xyz: tuple[float, float, float] = (0.0, 0.0, 0.752)
+    tilt_joint_xyz: tuple[float, float, float] = (0.02, 0.0, 0.0)
+    camera_xyz: tuple[float, float, float] = (-0.0798, 0.022, 0.2152)
+    camera_rpy: tuple[float, float, float] = (-math.pi / 2, 0.0, -math.pi / 2)
+    """Fixed rotation of the optical frame (z forward, x right, y down) relative to head_tilt_link."""
+
+
+@dataclass(frozen=True)
+class CameraConfig(_Section):
+    """Image size the tracker works at; intrinsics follow from the FOV unless given by the robot."""
+
+    width: int = field(default=160, metadata=_range(8, 8192))
+    height: int = field(default=120, metadata=_range(8, 8192))
+    frame_rate: float = field(default=30.0, metadata=_range(0.0, lo_open=True))
+    """Camera frame rate (Xtion: 30 fps)."""
+
+
+@dataclass(frozen=True)
+class AgentConfig(_Section):
+    """The agent loop."""
+
+    relocation_distance: float = field(default=0.5, metadata=_range(0.0, lo_open=True))
+    """A re-location counts only if the estimate is within this distance (m) of the truth."""
+    replan_on_context_change: bool = True
+    """Replan as soon as the most likely context changes, not only when the action completes."""
+    cycle_stall_s: float = field(default=0.3, metadata=_range(0.0, lo_open=True))
+    """Watchdog: a cycle slower than this stops the base."""
+    input_stale_s: float = field(default=0.5, metadata=_range(0.0, lo_open=True))
+    """Watchdog: odometry or camera older than this stops the base."""
+    obstacle_stop_distance: float = field(default=0.3, metadata=_range(0.0))
+    """Base motion towards a laser return nearer than this (m) is refused."""
+
+
+@dataclass(frozen=True)
+class TrackerConfig(_Section):
+    """Every parameter of activetrack, one section per concept."""
+
+    particles: ParticleFilterConfig = field(default_factory=ParticleFilterConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    context: ContextConfig = field(default_factory=ContextConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    view_selection: ViewSelectionConfig = field(default_factory=ViewSelectionConfig)
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+    limits: RobotLimits = field(default_factory=RobotLimits)
+    head: HeadChain = field(default_factory=HeadChain)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "TrackerConfig":
+        """Build from nested dicts; missing keys take defaults, unknown keys raise ConfigError."""
+        return cls._from_dict(data, "config")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "TrackerConfig":
+        """Load a TOML file; errors name the file and the dotted key."""
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"{path}: no such config file") from None
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"{path}: not valid TOML: {err}") from None
+        try:
+            return cls.from_dict(data)
+        except ConfigError as err:
+            raise ConfigError(f"{path}: {err}") from None
+
+    def save(self, path: str | Path) -> None:
+        """Write as TOML (round-trips through :meth:`load`)."""
+        import tomli_w
+
+        Path(path).write_text(tomli_w.dumps(self.to_dict()))
+
+    def replace(self, **sections: Any) -> "TrackerConfig":
+        """Copy with whole sections or ``section__field`` values replaced.
+
+        Example: ``cfg.replace(particles__num_particles=500)``.
+        """
+        data = self.to_dict()
+        for key, value in sections.items():
+            section, _, name = key.partition("__")
+            if name:
+                data.setdefault(section, {})[name] = value
+            else:
+                data[section] = value.to_dict() if isinstance(value, _Section) else value
+        return TrackerConfig.from_dict(data)

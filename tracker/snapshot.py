@@ -1,0 +1,64 @@
+"""Snapshot: everything one agent cycle believed and decided, for the dashboard and the run log."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from .types import Action, Command, Detection, Occluder, RobotConfiguration
+
+__all__ = ["Snapshot", "ActionStatus", "Override"]
+
+ActionStatus = Literal["idle", "running", "succeeded", "failed"]
+Override = Literal["auto", "track", "search", "active_move", "stop"]
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """One agent cycle.
+
+    Attributes:
+        t: frame time (s).
+        q: robot configuration of the frame.
+        particles: (N, 3) float32 particle positions in ``map``.
+        weights: (N,) normalised particle weights.
+        estimate: (3,) weighted mean of the particles.
+        context_belief: (4,) b(s) over (Visible, Occluded, Disappearance, Irrecoverable).
+        theta: (4,) feature vector (target, overlap, depth_drop, human) of eq. 31, as 0/1 floats.
+        action: the high-level action being executed (None before the first decision).
+        action_status: status the executor reported this cycle.
+        override: the operator's action override ("auto" when the planner decides).
+        q_star: (5,) chosen next configuration, or None.
+        candidates: (M, 5) scored candidate configurations (may be empty).
+        candidate_utility: (M,) utility J of each candidate.
+        command: the command sent to the robot this cycle (after safety clamping).
+        detections: the frame's detections.
+        occluders: occluders the tracker used (world map, estimated, injected by the operator).
+        cycle_latency_s: wall time of this cycle.
+        stopped: the safety layer holds the robot stopped (operator Stop or watchdog).
+        failed: the agent declared Irrecoverable (target lost for too long) and stopped.
+        events: short human-readable notes from this cycle (replans, refusals, faults).
+    """
+
+    t: float
+    q: RobotConfiguration
+    particles: np.ndarray
+    weights: np.ndarray
+    estimate: np.ndarray
+    context_belief: np.ndarray
+    theta: np.ndarray
+    action: Action | None
+    action_status: ActionStatus
+    override: Override
+    q_star: np.ndarray | None
+    candidates: np.ndarray
+    candidate_utility: np.ndarray
+    command: Command
+    detections: tuple[Detection, ...] = ()
+    occluders: tuple[Occluder, ...] = ()
+    cycle_latency_s: float = 0.0
+    stopped: bool = False
+    failed: bool = False
+    events: tuple[str, ...] = field(default_factory=tuple)

@@ -1,0 +1,1 @@
+"""activetrack's operator side: the viser dashboard and the ``activetrack`` command line."""
