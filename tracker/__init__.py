@@ -19,6 +19,7 @@ from .types import (
     Occluder,
     RobotConfiguration,
     SphereOccluder,
+    WorldMap,
 )
 
 __all__ = [
@@ -37,6 +38,7 @@ __all__ = [
     "Snapshot",
     "SphereOccluder",
     "TrackerConfig",
+    "WorldMap",
     "camera_pose",
     "camera_poses",
     "look_at_angles",

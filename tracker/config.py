@@ -214,6 +214,9 @@ class MotionConfig(_Section):
     """Per-second decay of the velocity estimate while the target is unseen (not given)."""
     max_target_speed: float = field(default=2.0, metadata=_range(0.0))
     """Speeds above this (m/s) in the velocity estimate are clipped (not given)."""
+    context_redraw_time_s: float = field(default=1.0, metadata=_range(0.0, lo_open=True))
+    """Mean time (s) after which a particle of a non-Visible component is redrawn from that
+    component's Gaussian (eq. 36-37); in between it stays put. The paper redraws every step."""
     target_height_range: tuple[float, float] = field(default=(0.0, 2.0), metadata=_range(-10.0, 10.0))
     """Heights (m) a target can have; predictions are clipped to this band."""
 
@@ -430,6 +433,8 @@ class CameraConfig(_Section):
     height: int = field(default=120, metadata=_range(8, 8192))
     frame_rate: float = field(default=30.0, metadata=_range(0.0, lo_open=True))
     """Camera frame rate (Xtion: 30 fps)."""
+    perception_rate: float = field(default=10.0, metadata=_range(0.0, lo_open=True))
+    """Rate (Hz) at which frames are processed by the agent (one cycle per processed frame)."""
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ __all__ = [
     "SphereOccluder",
     "Occluder",
     "InvalidInputError",
+    "WorldMap",
 ]
 
 
@@ -234,3 +235,16 @@ class SphereOccluder:
 
 
 Occluder = BoxOccluder | SphereOccluder
+
+
+@dataclass(frozen=True)
+class WorldMap:
+    """What the tracker knows of the static world: its extent and the fixed obstacles.
+
+    Attributes:
+        bounds: (x_min, x_max, y_min, y_max) of the floor in ``map`` (m).
+        obstacles: static boxes (walls, furniture); they block the base and hide what is behind them.
+    """
+
+    bounds: tuple[float, float, float, float] = (-5.0, 5.0, -5.0, 5.0)
+    obstacles: tuple[BoxOccluder, ...] = ()
