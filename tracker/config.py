@@ -451,6 +451,16 @@ class AgentConfig(_Section):
     """Watchdog: odometry or camera older than this stops the base."""
     obstacle_stop_distance: float = field(default=0.3, metadata=_range(0.0))
     """Base motion towards a laser return nearer than this (m) is refused."""
+    estimated_occluder_radius: float = field(default=0.25, metadata=_range(0.0, lo_open=True))
+    """Radius (m) of the sphere that stands for an occluder found by the overlap or depth feature."""
+    velocity_smoothing: float = field(default=0.3, metadata=_range(0.0, 1.0))
+    """Exponential smoothing factor of the target velocity estimate from successive detections."""
+    max_cycle_dt: float = field(default=1.0, metadata=_range(0.0, lo_open=True))
+    """Longer gaps between frames are treated as this long in the prediction (after a dropout)."""
+    initial_variance: float = field(default=1.0, metadata=_range(0.0, lo_open=True))
+    """Variance (m^2) of the particle cloud seeded before the first detection, 2 m in front of the robot."""
+    marker_min_robot_distance: float = field(default=0.35, metadata=_range(0.0))
+    """An operator's occlusion marker must keep this far (m) from the robot's base centre."""
 
 
 @dataclass(frozen=True)

@@ -121,7 +121,7 @@ def project(points_cam: np.ndarray, intrinsics: CameraIntrinsics) -> tuple[np.nd
     return u, v, z
 
 
-def look_at_angles(q: np.ndarray, target: np.ndarray, head: HeadChain | None = None, iterations: int = 4) -> np.ndarray:
+def look_at_angles(q: np.ndarray, target: np.ndarray, head: HeadChain | None = None, iterations: int = 8) -> np.ndarray:
     """Head (pan, tilt) that put ``target`` on the optical axis for the base poses in ``q``.
 
     Starts from the geometric angles at the pan joint and corrects for the camera's offset

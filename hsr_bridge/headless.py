@@ -1,0 +1,36 @@
+"""``activetrack sim``: one simulated episode, headless, with a printed summary of what happened."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from tracker.config import TrackerConfig
+
+from .evaluation import METHODS, run_trial
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="activetrack sim", description=__doc__)
+    parser.add_argument("--scenario", default="occlusion", help="scenario name or file (assets/scenarios)")
+    parser.add_argument("--method", default="despot", choices=METHODS)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    parser.add_argument("--config", help="TOML configuration file")
+    parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    args = parser.parse_args(argv)
+    config = TrackerConfig.load(args.config) if args.config else TrackerConfig()
+    r = run_trial(args.scenario, args.method, args.seed, config=config, duration_s=args.duration)
+    if args.json:
+        print(json.dumps({"scenario": r.scenario, "method": r.method, "seed": r.seed, **r.metrics, "loss_events": r.events}, indent=1))
+        return 0
+    m = r.metrics
+    print(f"{r.scenario} / {r.method} / seed {r.seed}: {r.sim_s:.1f} simulated s in {r.wall_s:.1f} s "
+          f"(real-time factor {r.real_time_factor:.1f}x)")
+    for e in r.events:
+        verdict = f"re-located by {e['action']}" if e["relocated"] else f"not re-located (last action {e['action']})"
+        print(f"  loss at {e['start_t']:.1f} s for {e['end_t'] - e['start_t']:.1f} s: {verdict}")
+    fmt = lambda v: "–" if v is None else f"{v:.2f}"  # noqa: E731
+    print(f"  SR {fmt(m['success_ratio'])}  TR {fmt(m['tracking_ratio'])} (truly visible {fmt(m['true_visible_ratio'])})  "
+          f"ART {fmt(m['art_s'])} s  FT {fmt(m['failure_time_s'])} s")
+    return 0

@@ -1,0 +1,491 @@
+"""The tracking agent: one cycle per perception frame, from camera frame to robot command.
+
+One call of :meth:`TrackerAgent.step` follows ``shared/DESIGN.md``:
+
+1. features Theta from the frame (eq. 28-31),
+2. context belief b(s) (eq. 22-23; transitions only when an action completes, eq. 27),
+3. particle prediction with the context-conditioned mixture (eq. 3-6, 35-37) and the FOV-cone,
+   occlusion-aware update (eq. 13),
+4. planning when the running action completes or the most likely context changes: the next view
+   q* (eq. 17-21) and the high-level action from the context POMDP (section 3.3),
+5. the action's executor turns it into a command, the safety layer clamps it,
+6. a :class:`~tracker.snapshot.Snapshot` records the cycle.
+
+Operator inputs (occlusion markers, overrides, teleop, stop) may come from any thread; they are
+validated at once, queued under a lock and applied at the start of the next cycle.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable, Literal
+
+import numpy as np
+
+from .config import TrackerConfig
+from .context import ContextEstimator
+from .executors import Executor, ExecutorInput, make_executor
+from .features import FeatureExtractor, Features
+from .information import information_gain
+from .kinematics import camera_pose, camera_poses, look_at_angles
+from .motion import MotionContext
+from .particles import ParticleFilter
+from .safety import SafetyLayer
+from .snapshot import ActionStatus, Override, Snapshot
+from .types import (
+    Action,
+    BoxOccluder,
+    Command,
+    Context,
+    Frame,
+    InvalidInputError,
+    Occluder,
+    SphereOccluder,
+    WorldMap,
+)
+from .view_selection import select_view
+
+__all__ = ["TrackerAgent", "OperatorEvent", "Method"]
+
+Method = Literal["despot", "pomcp", "greedy", "passive"]
+_OVERRIDE_ACTION = {"track": Action.TRACK, "search": Action.SEARCH, "active_move": Action.ACTIVE_MOVE}
+
+
+@dataclass(frozen=True)
+class OperatorEvent:
+    """An operator input as it was applied: wall-clock time, agent time, kind and detail."""
+
+    wall_time: float
+    t: float
+    kind: str
+    detail: str
+
+
+class TrackerAgent:
+    """Estimator + context model + planner + executors behind one ``step(frame) -> Snapshot``.
+
+    Args:
+        config: every parameter (paper defaults).
+        world: the static world the tracker knows (bounds and fixed obstacles).
+        rng: random generator; or give ``seed``.
+        method: decision method; defaults to ``config.planner.method``. ``despot`` and ``pomcp``
+            plan over the context POMDP; ``greedy`` picks the best view every cycle without a POMDP;
+            ``passive`` is a constant-velocity particle filter with head tracking only.
+    """
+
+    def __init__(
+        self,
+        config: TrackerConfig,
+        *,
+        world: WorldMap,
+        rng: np.random.Generator | None = None,
+        seed: int | None = None,
+        method: Method | None = None,
+    ) -> None:
+        self.config = config
+        self.world = world
+        self.method: Method = method or config.planner.method
+        self._seed = seed
+        self._rng = rng if rng is not None else np.random.default_rng(seed)
+        self._lock = threading.Lock()
+        self._pending: list[Callable[[], None]] = []
+        self.operator_log: list[OperatorEvent] = []
+        self._markers: dict[str, Occluder] = {}
+        self._override: Override = "auto"
+        self._command_override: Command | None = None
+        self._marker_counter = 0
+        self.safety = SafetyLayer(config)
+        self._planner = None
+        if self.method in ("despot", "pomcp"):
+            from .context_pomdp import ContextPlanner
+
+            self._planner = ContextPlanner(config, self._rng, method=self.method)
+        self._reset_state()
+
+    # ------------------------------------------------------------------ state
+    def _reset_state(self) -> None:
+        cfg = self.config
+        self.features = FeatureExtractor(cfg.context, cfg.head)
+        self.context = ContextEstimator(cfg.context, cfg.sensor)
+        self.filter: ParticleFilter | None = None
+        self._last_t: float | None = None
+        self._last_q: np.ndarray | None = None
+        self._last_target_point: np.ndarray | None = None
+        self._last_target_t: float | None = None
+        self._velocity = np.zeros(3)
+        self._estimated_occluders: list[SphereOccluder] = []
+        self._action: Action | None = None
+        self._executor: Executor | None = None
+        self._status: ActionStatus = "idle"
+        self._q_star: np.ndarray | None = None
+        self._candidates = np.zeros((0, 5))
+        self._utility = np.zeros(0)
+        self._last_seen_t: float | None = None
+        self._failed = False
+        self._prev_command = Command()
+        self._prev_context: Context | None = None
+        self.last_snapshot: Snapshot | None = None
+
+    # ------------------------------------------------------- operator inputs
+    @property
+    def occluders(self) -> tuple[Occluder, ...]:
+        """The operator's occlusion markers."""
+        with self._lock:
+            return tuple(self._markers.values())
+
+    @property
+    def override(self) -> Override:
+        return self._override
+
+    def _queue(self, kind: str, detail: str, fn: Callable[[], None]) -> None:
+        t = self._last_t if self._last_t is not None else 0.0
+
+        def apply() -> None:
+            fn()
+            self.operator_log.append(OperatorEvent(time.time(), t, kind, detail))
+
+        with self._lock:
+            self._pending.append(apply)
+
+    def _validate_marker(self, occluder: Occluder) -> None:
+        center = np.asarray(occluder.center, dtype=np.float64)
+        if center.shape != (3,) or not np.all(np.isfinite(center)):
+            raise InvalidInputError(f"occlusion marker: centre must be 3 finite numbers, got {occluder.center!r}")
+        if isinstance(occluder, BoxOccluder):
+            size = np.asarray(occluder.size, dtype=np.float64)
+            if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0) or np.any(size > 10):
+                raise InvalidInputError(f"occlusion marker: box size must be 3 positive numbers up to 10 m, got {occluder.size!r}")
+            extent = float(np.max(size)) / 2
+        elif isinstance(occluder, SphereOccluder):
+            r = occluder.radius
+            if not (isinstance(r, (int, float)) and math.isfinite(r) and 0 < r <= 5):
+                raise InvalidInputError(f"occlusion marker: sphere radius must be in (0, 5] m, got {r!r}")
+            extent = float(r)
+        else:
+            raise InvalidInputError(f"occlusion marker: unsupported type {type(occluder).__name__}")
+        x0, x1, y0, y1 = self.world.bounds
+        if not (x0 <= center[0] <= x1 and y0 <= center[1] <= y1):
+            raise InvalidInputError(
+                f"occlusion marker at ({center[0]:.2f}, {center[1]:.2f}) is outside the world "
+                f"[{x0}, {x1}] x [{y0}, {y1}]"
+            )
+        if self._last_q is not None:
+            d = float(np.hypot(center[0] - self._last_q[0], center[1] - self._last_q[1]))
+            if d < self.config.agent.marker_min_robot_distance + extent:
+                raise InvalidInputError(f"occlusion marker at ({center[0]:.2f}, {center[1]:.2f}) would overlap the robot")
+
+    def add_occluder(self, occluder: Occluder) -> str:
+        """Add an operator occlusion marker; returns its (unique) name.
+
+        Raises:
+            InvalidInputError: non-finite, outside the world, or on top of the robot.
+        """
+        self._validate_marker(occluder)
+        with self._lock:
+            name = occluder.name
+            if name in self._markers or not name:
+                self._marker_counter += 1
+                name = f"marker{self._marker_counter}"
+            occ = type(occluder)(**{**occluder.__dict__, "name": name})
+            # Visible to the dashboard at once; used by the estimator from the next cycle.
+            self._markers[name] = occ
+        self._queue("add_occluder", f"{name} at {tuple(round(c, 3) for c in occ.center)}", lambda: None)
+        return name
+
+    def remove_occluder(self, name: str) -> None:
+        with self._lock:
+            if name not in self._markers:
+                raise InvalidInputError(f"no occlusion marker named {name!r}")
+            del self._markers[name]
+        self._queue("remove_occluder", name, lambda: None)
+
+    def move_occluder(self, name: str, center: tuple[float, float, float]) -> None:
+        with self._lock:
+            if name not in self._markers:
+                raise InvalidInputError(f"no occlusion marker named {name!r}")
+            old = self._markers[name]
+        moved = type(old)(**{**old.__dict__, "center": tuple(float(c) for c in center)})
+        self._validate_marker(moved)
+        with self._lock:
+            self._markers[name] = moved
+        self._queue("move_occluder", f"{name} to {tuple(round(float(c), 3) for c in center)}", lambda: None)
+
+    def set_override(self, override: Override) -> None:
+        """Replace the planner's action ("track", "search", "active_move"), hold still ("stop"), or "auto"."""
+        if override not in ("auto", "track", "search", "active_move", "stop"):
+            raise InvalidInputError(f"action override must be auto, track, search, active_move or stop, got {override!r}")
+
+        def apply() -> None:
+            self._override = override
+            self._action = None  # replan (or apply the forced action) now
+
+        self._queue("override", override, apply)
+
+    def set_command_override(self, command: Command | None) -> None:
+        """Teleoperation: send this command instead of the executor's (None gives control back)."""
+        if command is not None:
+            vals = [command.vx, command.vy, command.wz] + [v for v in (command.pan, command.tilt) if v is not None]
+            if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
+                raise InvalidInputError(f"teleop command has a non-finite value: {command!r}")
+
+        def apply() -> None:
+            self._command_override = command
+
+        self._queue("teleop", "release" if command is None else f"{command}", apply)
+
+    def request_stop(self, reason: str = "operator stop") -> None:
+        """Latched stop: zero base velocity from now until :meth:`resume` (takes effect at once)."""
+        self.safety.stop(reason)
+        self._queue("stop", reason, lambda: None)
+
+    def resume(self) -> None:
+        """Release a latched stop (and a declared failure)."""
+
+        def apply() -> None:
+            self.safety.resume()
+            if self._failed:
+                self._failed = False
+                self._last_seen_t = self._last_t
+                self.context.reset()
+                self._action = None
+
+        self._queue("resume", "", apply)
+
+    def reset(self) -> None:
+        """Forget everything the tracker believes (operator markers stay)."""
+        self._queue("reset", "", self._reset_state)
+
+    # ------------------------------------------------------------ the cycle
+    def _apply_pending(self) -> None:
+        with self._lock:
+            pending, self._pending = self._pending, []
+        for fn in pending:
+            fn()
+
+    def _ensure_filter(self, frame: Frame, features: Features) -> ParticleFilter:
+        if self.filter is None:
+            if features.target_point is not None:
+                mean = np.asarray(features.target_point, dtype=np.float64)
+                cov = self.config.sensor.detection_variance
+            else:
+                q = frame.q
+                mean = np.array([q.x + 2.0 * math.cos(q.theta), q.y + 2.0 * math.sin(q.theta), 0.8])
+                cov = self.config.agent.initial_variance
+            self.filter = ParticleFilter(self.config, self._rng, initial_mean=mean, initial_cov=cov)
+        return self.filter
+
+    def _all_occluders(self) -> tuple[Occluder, ...]:
+        with self._lock:
+            markers = tuple(self._markers.values())
+        return tuple(self.world.obstacles) + markers + tuple(self._estimated_occluders)
+
+    def _update_velocity(self, features: Features, t: float) -> None:
+        a = self.config.agent.velocity_smoothing
+        if features.target_point is not None:
+            p = np.asarray(features.target_point, dtype=np.float64)
+            if self._last_target_point is not None and self._last_target_t is not None and t > self._last_target_t:
+                v = (p - self._last_target_point) / (t - self._last_target_t)
+                self._velocity = (1 - a) * self._velocity + a * v
+            self._last_target_point, self._last_target_t = p, t
+        speed = float(np.linalg.norm(self._velocity))
+        vmax = self.config.motion.max_target_speed
+        if speed > vmax:
+            self._velocity *= vmax / speed
+
+    def _track_estimated_occluders(self, features: Features) -> None:
+        if features.target:
+            self._estimated_occluders.clear()
+        elif features.occluder_point is not None and (features.overlap or features.depth_drop):
+            p = tuple(float(c) for c in features.occluder_point)
+            self._estimated_occluders = [SphereOccluder(center=p, radius=self.config.agent.estimated_occluder_radius, name="estimated")]
+
+    def _context_belief_for_motion(self) -> np.ndarray:
+        if self.method == "passive":
+            return np.array([1.0, 0.0, 0.0, 0.0])
+        return self.context.belief
+
+    def _info_gain_per_action(self, q: np.ndarray, estimate: np.ndarray, people: np.ndarray, intrinsics, occluders) -> np.ndarray:
+        """IG (eq. 17) of the view each action leads to: Track looks at the estimate from here,
+        ActiveMove is q*, Search looks at the nearest person (or turns away a quarter turn)."""
+        views = np.repeat(q[None], 3, axis=0)
+        views[Action.TRACK, 3:5] = look_at_angles(q, estimate, self.config.head)
+        if self._q_star is not None:
+            views[Action.ACTIVE_MOVE] = self._q_star
+        if len(people):
+            nearest = people[np.argmin(np.hypot(people[:, 0] - q[0], people[:, 1] - q[1]))]
+            views[Action.SEARCH, 3:5] = look_at_angles(q, np.array([nearest[0], nearest[1], 0.7]), self.config.head)
+        else:
+            views[Action.SEARCH, 2] += math.pi / 2
+        lim = self.config.limits
+        views[:, 3] = np.clip(views[:, 3], lim.pan_min, lim.pan_max)
+        views[:, 4] = np.clip(views[:, 4], lim.tilt_min, lim.tilt_max)
+        return information_gain(self.filter.belief, camera_poses(views, self.config.head), intrinsics, self.config.sensor, occluders)
+
+    def _choose_action(self, frame: Frame, features: Features, estimate: np.ndarray, occluders) -> Action:
+        q = frame.q.as_array()
+        if self._override in _OVERRIDE_ACTION:
+            action = _OVERRIDE_ACTION[self._override]
+            if action == Action.ACTIVE_MOVE:
+                self._select_view(q, estimate, occluders, frame)
+            return action
+        if self.method == "passive":
+            return Action.TRACK
+        if self.method == "greedy":
+            if features.target:
+                return Action.TRACK
+            self._select_view(q, estimate, occluders, frame)
+            return Action.ACTIVE_MOVE
+        from .context_pomdp import PlanningInput
+
+        self._select_view(q, estimate, occluders, frame)
+        ig = self._info_gain_per_action(q, estimate, features.people, frame.intrinsics, occluders)
+        decision = self._planner.decide(
+            PlanningInput(
+                context_belief=self.context.belief.copy(),
+                particles=self.filter.belief.positions,
+                weights=self.filter.belief.weights(),
+                q=q,
+                q_star=self._q_star,
+                people=features.people,
+                info_gain=ig,
+                world=self.world,
+            )
+        )
+        return decision.action
+
+    def _select_view(self, q: np.ndarray, estimate: np.ndarray, occluders, frame: Frame) -> None:
+        self._q_star, cands = select_view(
+            self.filter.belief, q, estimate, self.world, occluders, self.config, frame.intrinsics, self._rng
+        )
+        self._candidates, self._utility = cands.q, cands.utility
+
+    def step(self, frame: Frame) -> Snapshot:
+        """Run one cycle on ``frame`` and return its snapshot; ``snapshot.command`` goes to the robot."""
+        wall0 = time.perf_counter()
+        self._apply_pending()
+        events: list[str] = []
+        cfg = self.config
+        q = frame.q.as_array()
+        if not np.all(np.isfinite(q)):
+            raise InvalidInputError(f"frame at t={frame.t}: robot configuration is not finite: {q.tolist()}")
+        if not math.isfinite(frame.t):
+            raise InvalidInputError(f"frame time is not finite: {frame.t!r}")
+        dt = 0.0 if self._last_t is None else float(np.clip(frame.t - self._last_t, 0.0, cfg.agent.max_cycle_dt))
+        self._last_t, self._last_q = frame.t, q
+
+        # 1. features (eq. 28-31); bad detections/depth are dropped with a reason.
+        features = self.features.extract(frame)
+        events.extend(features.rejected)
+        theta = features.as_array()
+        pf = self._ensure_filter(frame, features)
+        pose = camera_pose(q, cfg.head)
+        if features.target:
+            self._last_seen_t = frame.t
+        elif self._last_seen_t is None:
+            self._last_seen_t = frame.t
+
+        # 2. context belief (eq. 22-23, 27).
+        completed = self._status in ("succeeded", "failed")
+        target_distance = None
+        if features.target_point is not None:
+            target_distance = float(np.linalg.norm(np.asarray(features.target_point) - pose[:3, 3]))
+        if self.method != "passive":
+            self.context.step(theta, self._action, completed, target_distance=target_distance)
+
+        # 3. particles: predict with the context mixture (eq. 3-6), update with eq. 13.
+        self._update_velocity(features, frame.t)
+        if not features.target:
+            self._velocity *= cfg.motion.velocity_decay ** dt
+        self._track_estimated_occluders(features)
+        occluders = self._all_occluders()
+        # x_occ of eq. 36: operator markers and occluders found by the features, not walls.
+        occluder_points = [np.asarray(o.center) for o in occluders[len(self.world.obstacles):]]
+        mctx = MotionContext(
+            velocity=self._velocity.copy(),
+            occluder_points=np.array(occluder_points).reshape(-1, 3),
+            camera_position=pose[:3, 3].copy(),
+            people=np.asarray(features.people, dtype=np.float64).reshape(-1, 3),
+            last_estimate=pf.estimate(),
+        )
+        pf.predict(self._context_belief_for_motion(), dt, mctx)
+        pf.update(pose, frame.intrinsics, target_point=features.target_point, occluders=occluders, depth=frame.depth)
+        if pf.last_warning:
+            events.append(pf.last_warning)
+        estimate = pf.estimate()
+
+        # Failure mode: not re-located within the timeout -> Irrecoverable, stop.
+        if not self._failed and frame.t - self._last_seen_t > cfg.context.irrecoverable_timeout_s:
+            self._failed = True
+            events.append(f"target not found for {cfg.context.irrecoverable_timeout_s:.0f} s: Irrecoverable, stopping")
+        if self._failed:
+            b = np.full(4, cfg.context.belief_floor)
+            b[Context.IRRECOVERABLE] = 1.0
+            self.context.belief = b / b.sum()
+
+        # 4. planning when the action completed, the context changed, or there is none yet.
+        most_likely = Context(int(np.argmax(self.context.belief)))
+        replan = (
+            self._action is None
+            or completed
+            or (cfg.agent.replan_on_context_change and most_likely != self._prev_context)
+            or self.method == "greedy"
+        )
+        self._prev_context = most_likely
+        inp = ExecutorInput(t=frame.t, q=q, features=features, estimate=estimate, q_star=self._q_star,
+                            people=features.people, world=self.world)
+        if self._failed or self._override == "stop":
+            command, self._status = Command.stop(), "idle"
+        else:
+            if replan:
+                try:
+                    action = self._choose_action(frame, features, estimate, occluders)
+                except Exception as err:  # a planner fault must not take the robot with it
+                    events.append(f"planner error ({type(err).__name__}: {err}); falling back to Track")
+                    action = Action.TRACK
+                inp = ExecutorInput(t=frame.t, q=q, features=features, estimate=estimate, q_star=self._q_star,
+                                    people=features.people, world=self.world)
+                if action != self._action or completed or self._executor is None:
+                    self._executor = make_executor(action, cfg)
+                    self._executor.start(frame.t, inp)
+                    events.append(f"action {action.name}")
+                self._action = action
+            # 5. executor -> command.
+            try:
+                command, self._status = self._executor.step(inp)
+            except Exception as err:
+                events.append(f"executor error ({type(err).__name__}: {err}); stopping the base")
+                command, self._status = Command.stop(), "failed"
+        if self._command_override is not None:
+            command = self._command_override
+        command, reasons = self.safety.filter(command, t=frame.t, q=q, scan=frame.scan)
+        events.extend(reasons)
+        self._prev_command = command
+
+        weights = pf.belief.weights()
+        snap = Snapshot(
+            t=frame.t,
+            q=frame.q,
+            particles=pf.belief.positions.astype(np.float32),
+            weights=weights,
+            estimate=estimate,
+            context_belief=self.context.belief.copy(),
+            theta=theta,
+            action=self._action,
+            action_status=self._status,
+            override=self._override,
+            q_star=None if self._q_star is None else self._q_star.copy(),
+            candidates=self._candidates,
+            candidate_utility=self._utility,
+            command=command,
+            detections=tuple(frame.detections),
+            occluders=occluders,
+            cycle_latency_s=time.perf_counter() - wall0,
+            stopped=self.safety.stopped,
+            failed=self._failed,
+            events=tuple(events),
+        )
+        self.last_snapshot = snap
+        return snap

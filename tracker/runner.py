@@ -1,0 +1,148 @@
+"""AgentRunner: the loop ``robot.observe() -> agent.step() -> robot.command()``.
+
+Runs inline (evaluation, tests) or in a background thread (dashboard, ROS). Listeners receive
+every snapshot with its frame; a listener that raises is reported once and removed, never taking
+the loop down.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Callable
+
+from .agent import TrackerAgent
+from .robot import Robot
+from .snapshot import Snapshot
+from .types import Command, Frame, InvalidInputError
+
+__all__ = ["AgentRunner", "Listener"]
+
+log = logging.getLogger(__name__)
+
+Listener = Callable[[Snapshot, Frame], None]
+
+
+class AgentRunner:
+    """Drive an agent against a robot.
+
+    Args:
+        robot: anything implementing :class:`tracker.robot.Robot`.
+        agent: the agent.
+        idle_sleep_s: how long to wait when the robot has no new frame.
+    """
+
+    def __init__(self, robot: Robot, agent: TrackerAgent, *, idle_sleep_s: float = 0.005) -> None:
+        self.robot = robot
+        self.agent = agent
+        self.idle_sleep_s = idle_sleep_s
+        self._listeners: list[Listener] = []
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self._paused = threading.Event()
+        self._step_request = threading.Event()
+        self._swap_lock = threading.RLock()
+        self.cycles = 0
+        self.last_error: str | None = None
+
+    def add_listener(self, fn: Listener) -> None:
+        self._listeners.append(fn)
+
+    @property
+    def paused(self) -> bool:
+        return self._paused.is_set()
+
+    @paused.setter
+    def paused(self, value: bool) -> None:
+        (self._paused.set if value else self._paused.clear)()
+
+    def step_once(self) -> None:
+        """While paused, run exactly one more cycle."""
+        self._step_request.set()
+
+    def cycle(self) -> Snapshot | None:
+        """One cycle: observe, step, command, notify. Returns None when there was no new frame."""
+        with self._swap_lock:
+            frame = self.robot.observe()
+            if frame is None:
+                return None
+            try:
+                snap = self.agent.step(frame)
+            except InvalidInputError as err:
+                # A malformed frame is dropped; the robot is stopped for this cycle.
+                self.last_error = str(err)
+                log.warning("dropped frame: %s", err)
+                self.robot.command(Command.stop())
+                return None
+            self.robot.command(snap.command)
+            self.cycles += 1
+        for fn in list(self._listeners):
+            try:
+                fn(snap, frame)
+            except Exception:  # noqa: BLE001 - a broken listener must not stop the robot loop
+                log.exception("snapshot listener %r failed; removed", fn)
+                self._listeners.remove(fn)
+        return snap
+
+    def run(self, *, cycles: int | None = None, until_t: float | None = None, stop_on_failure: bool = False) -> Snapshot | None:
+        """Run inline until ``cycles`` cycles ran or the frame time reaches ``until_t``."""
+        last = None
+        n = 0
+        while (cycles is None or n < cycles):
+            snap = self.cycle()
+            if snap is None:
+                time.sleep(self.idle_sleep_s)
+                continue
+            last = snap
+            n += 1
+            if until_t is not None and snap.t >= until_t:
+                break
+            if stop_on_failure and snap.failed:
+                break
+        return last
+
+    def _loop(self) -> None:
+        while self._running.is_set():
+            if self._paused.is_set() and not self._step_request.is_set():
+                time.sleep(0.02)
+                continue
+            self._step_request.clear()
+            try:
+                snap = self.cycle()
+            except Exception as err:  # noqa: BLE001 - keep the loop (and the stop path) alive
+                self.last_error = f"{type(err).__name__}: {err}"
+                log.exception("agent cycle failed; robot stopped")
+                try:
+                    self.robot.command(Command.stop())
+                except Exception:  # noqa: BLE001
+                    log.exception("could not send stop")
+                time.sleep(0.1)
+                continue
+            if snap is None:
+                time.sleep(self.idle_sleep_s)
+
+    def start(self) -> None:
+        """Run the loop in a background thread."""
+        if self._thread is not None and self._thread.is_alive():
+            return
+        self._running.set()
+        self._thread = threading.Thread(target=self._loop, name="activetrack-agent", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop the background loop and send a zero command."""
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+        try:
+            self.robot.command(Command.stop())
+        except Exception:  # noqa: BLE001
+            log.exception("could not send stop")
+
+    def replace(self, robot: Robot, agent: TrackerAgent) -> None:
+        """Swap robot and agent between two cycles (world or scenario switch, reset)."""
+        with self._swap_lock:
+            self.robot = robot
+            self.agent = agent
