@@ -278,6 +278,8 @@ class ContextConfig(_Section):
         metadata=_range(0.0, 1.0),
     )
     """T(s, ActiveMove, s'): a move to q* is what recovers an Occlusion."""
+    initial_visible_belief: float = field(default=0.97, metadata=_range(0.0, 1.0, lo_open=True, hi_open=True))
+    """b_0(Visible) at start; the rest is spread evenly over the other states."""
     per_frame_transition_scale: float = field(default=0.05, metadata=_range(0.0, 1.0))
     """Fraction of an action's transition applied per frame while the action runs (eq. 27 uses 0)."""
     belief_floor: float = field(default=1e-4, metadata=_range(0.0, 0.1))
@@ -375,8 +377,18 @@ class ExecutorConfig(_Section):
     """After arriving, ActiveMove and Search look this long before reporting failure."""
     action_timeout_s: float = field(default=20.0, metadata=_range(0.0, lo_open=True))
     """An action that has not succeeded after this long reports failure."""
-    search_scan_rate: float = field(default=0.6, metadata=_range(0.0))
-    """Yaw rate (rad/s) of the base while scanning for people."""
+    search_scan_rate: float = field(default=0.4, metadata=_range(0.0))
+    """Yaw rate (rad/s) of the base while scanning for people (below limits.base_angular_velocity)."""
+    search_pan_amplitude: float = field(default=1.2, metadata=_range(0.0, 3.2))
+    """Half-width (rad) of the head pan sweep while Search scans with no person known."""
+    search_sweep_period_s: float = field(default=6.0, metadata=_range(0.0, lo_open=True))
+    """Period (s) of one full head sweep (left-right-left) during Search."""
+    search_person_sweep: float = field(default=0.5, metadata=_range(0.0, 3.2))
+    """Half-width (rad, seen from the robot) of the sweep around a person."""
+    search_floor_height: float = field(default=0.05, metadata=_range(-1.0, 3.0))
+    """Lowest height (m) the head looks at around a person (objects put on the floor)."""
+    search_table_height: float = field(default=0.75, metadata=_range(-1.0, 3.0))
+    """Highest height (m) the head looks at around a person (table tops)."""
     search_person_distance: float = field(default=1.0, metadata=_range(0.0))
     """Search drives to this distance (m) of a detected person, then looks around them."""
     success_frames: int = field(default=3, metadata=_range(1))

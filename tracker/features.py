@@ -1,0 +1,285 @@
+"""Context features Theta = (theta_Target, theta_OR, theta_Depth, theta_Human), paper eq. 28-31.
+
+One :class:`FeatureExtractor` per tracker turns each :class:`~tracker.types.Frame` into a
+:class:`Features` record. It keeps the short history the features need:
+
+* the last target bounding box BB^i_{k-1} (kept for ``feature_memory_s`` after the target is lost),
+  against which the overlap ratio of eq. 28 is computed;
+* the per-frame median depth inside the target box while the target was seen, whose mean over the
+  window Delta T = ``depth_window_s`` ending at the last sighting is the reference depth
+  Z-bar^i of eq. 29.
+
+The extractor never raises on frame content: malformed detections and depth pixels are dropped
+and the reason is listed in :attr:`Features.rejected`.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import ContextConfig, HeadChain
+from .kinematics import camera_pose
+from .types import CameraIntrinsics, Detection, Frame, InvalidInputError
+
+__all__ = ["Features", "FeatureExtractor", "overlap_ratio"]
+
+_KNOWN_LABELS = ("target", "person", "object")
+BBox = tuple[float, float, float, float]
+
+
+def overlap_ratio(occluder_bbox: BBox, target_bbox: BBox) -> float:
+    """Overlap ratio OR^ij = area(BB^j_k ∩ BB^i_{k-1}) / area(BB^i_{k-1}), eq. 28.
+
+    Args:
+        occluder_bbox: BB^j_k, the (possibly occluding) detection's box (u0, v0, u1, v1).
+        target_bbox: BB^i_{k-1}, the target's last box (u0, v0, u1, v1).
+
+    Returns:
+        The share of the target box covered by the other box, in [0, 1]; 0 for an empty target box.
+    """
+    ju0, jv0, ju1, jv1 = occluder_bbox
+    iu0, iv0, iu1, iv1 = target_bbox
+    area_i = max(0.0, iu1 - iu0) * max(0.0, iv1 - iv0)
+    if area_i <= 0.0:
+        return 0.0
+    w = max(0.0, min(ju1, iu1) - max(ju0, iu0))
+    h = max(0.0, min(jv1, iv1) - max(jv0, iv0))
+    return float(w * h / area_i)
+
+
+@dataclass(frozen=True, eq=False)
+class Features:
+    """The feature vector Theta of eq. 31 for one frame, with the quantities behind it.
+
+    Attributes:
+        target: theta_Target, a target detection exists (z_k non-empty).
+        overlap: theta_OR (eq. 28): some non-target box covers more than lambda_OR of the last target
+            box and no target is detected.
+        depth_drop: theta_Depth (eq. 29-30): the depth inside the last target box dropped by more than
+            lambda_depth and no target is detected.
+        human: theta_Human, a person is detected.
+        overlap_ratio: max OR^ij over the non-target detections (0 when there is no last target box).
+        depth_drop_m: Delta Z^i_k of eq. 29 in metres (0.0 when it cannot be computed).
+        target_point: (3,) map-frame point of the best (highest score) target detection, or None.
+        target_bbox: that detection's bbox, or None.
+        occluder_point: (3,) estimated position x_occ of what now covers the last target box (only when
+            theta_OR or theta_Depth holds): the occluding detection's point, else the back-projected
+            median depth of the last target box; None otherwise.
+        people: (P, 3) map-frame positions of detected persons that carry a point.
+        rejected: reasons for inputs that were dropped this frame.
+    """
+
+    target: bool = False
+    overlap: bool = False
+    depth_drop: bool = False
+    human: bool = False
+    overlap_ratio: float = 0.0
+    depth_drop_m: float = 0.0
+    target_point: np.ndarray | None = None
+    target_bbox: BBox | None = None
+    occluder_point: np.ndarray | None = None
+    people: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    rejected: tuple[str, ...] = ()
+
+    def as_array(self) -> np.ndarray:
+        """Theta = (theta_Target, theta_OR, theta_Depth, theta_Human) as a (4,) float array of 0/1 (eq. 31)."""
+        return np.array([self.target, self.overlap, self.depth_drop, self.human], dtype=np.float64)
+
+
+def _pixel_window(bbox: BBox, intrinsics: CameraIntrinsics) -> tuple[slice, slice]:
+    """Row/column slices of the pixels a (clipped) bbox touches."""
+    u0, v0, u1, v1 = bbox
+    c0 = int(np.clip(math.floor(u0), 0, intrinsics.width))
+    c1 = int(np.clip(math.ceil(u1), 0, intrinsics.width))
+    r0 = int(np.clip(math.floor(v0), 0, intrinsics.height))
+    r1 = int(np.clip(math.ceil(v1), 0, intrinsics.height))
+    return slice(r0, r1), slice(c0, c1)
+
+
+class FeatureExtractor:
+    """Computes Theta (eq. 28-31) frame by frame, keeping the short history the features need.
+
+    Args:
+        context_cfg: thresholds lambda_OR, lambda_depth, the depth window Delta T and the bbox memory.
+        head: the fixed head chain used to back-project depth into the map (HSR defaults if None).
+    """
+
+    def __init__(self, context_cfg: ContextConfig, head: HeadChain | None = None) -> None:
+        self.cfg = context_cfg
+        self.head = head or HeadChain()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last target box and the depth history."""
+        self._last_bbox: BBox | None = None
+        self._last_target_t: float | None = None
+        self._last_t: float | None = None
+        # (t, median depth in the target box) for frames where the target was detected.
+        self._depth_history: deque[tuple[float, float]] = deque()
+
+    # ------------------------------------------------------------------ helpers
+    def _valid_detections(self, frame: Frame, rejected: list[str]) -> list[Detection]:
+        out: list[Detection] = []
+        for k, det in enumerate(frame.detections):
+            label = getattr(det, "label", None)
+            if label not in _KNOWN_LABELS:
+                rejected.append(f"detection {k}: unknown label {label!r} (expected one of {_KNOWN_LABELS})")
+                continue
+            try:
+                out.append(det.validated(frame.intrinsics))
+            except (InvalidInputError, TypeError, ValueError, AttributeError) as err:
+                rejected.append(f"detection {k}: {err}")
+        return out
+
+    @staticmethod
+    def _clean_depth(frame: Frame, rejected: list[str]) -> np.ndarray | None:
+        depth = frame.depth
+        if depth is None:
+            return None
+        intr = frame.intrinsics
+        try:
+            arr = np.asarray(depth, dtype=np.float64)
+        except (TypeError, ValueError):
+            rejected.append("depth: not a numeric array; ignored")
+            return None
+        if arr.shape != (intr.height, intr.width):
+            rejected.append(f"depth: shape {arr.shape} differs from the intrinsics' {(intr.height, intr.width)}; ignored")
+            return None
+        bad = ~np.isfinite(arr) | (arr <= 0.0)
+        # NaN is the documented "unknown" value and not worth a note; inf, zero and negative are.
+        odd = bad & ~np.isnan(arr)
+        if np.any(odd):
+            rejected.append(f"depth: {int(np.count_nonzero(odd))} infinite, zero or negative pixels treated as unknown")
+        if np.any(bad):
+            arr = np.where(bad, np.nan, arr)
+        return arr
+
+    @staticmethod
+    def _median_in(depth: np.ndarray | None, bbox: BBox, intrinsics: CameraIntrinsics) -> float | None:
+        if depth is None:
+            return None
+        rows, cols = _pixel_window(bbox, intrinsics)
+        patch = depth[rows, cols]
+        patch = patch[np.isfinite(patch)]
+        if patch.size == 0:
+            return None
+        return float(np.median(patch))
+
+    def _back_project(self, frame: Frame, bbox: BBox, z: float) -> np.ndarray | None:
+        """Map point at depth z along the ray through the bbox centre (optical frame -> map)."""
+        intr = frame.intrinsics
+        u = 0.5 * (bbox[0] + bbox[2])
+        v = 0.5 * (bbox[1] + bbox[3])
+        p_cam = np.array([(u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z, z, 1.0])
+        try:
+            pose = camera_pose(frame.q, self.head)
+        except (TypeError, ValueError, AttributeError):
+            return None
+        p = (pose @ p_cam)[:3]
+        return p if np.all(np.isfinite(p)) else None
+
+    # ------------------------------------------------------------------ main
+    def extract(self, frame: Frame) -> Features:
+        """Theta for one frame (eq. 28-31), updating the history.
+
+        theta_OR = (max_j OR^ij > lambda_OR) and no target; theta_Depth = (Delta Z > lambda_depth) and
+        no target, with Delta Z = mean target-box depth over Delta T - current median depth in the same
+        box. The reference window is taken over the frames in which the target was seen, ending at the
+        last sighting, so the occluder's own depth never dilutes it (the paper's window ends at k).
+        """
+        rejected: list[str] = []
+        t = frame.t
+        t_ok = isinstance(t, numbers.Real) and not isinstance(t, bool) and math.isfinite(t)
+        if not t_ok:
+            rejected.append(f"frame time {t!r} is not finite; history not updated")
+        elif self._last_t is not None and t < self._last_t:
+            rejected.append(f"frame time {t} is before the previous {self._last_t}; history reset")
+            self.reset()
+
+        detections = self._valid_detections(frame, rejected)
+        depth = self._clean_depth(frame, rejected)
+        intr = frame.intrinsics
+
+        targets = [d for d in detections if d.label == "target"]
+        others = [d for d in detections if d.label in ("object", "person")]
+        persons = [d for d in detections if d.label == "person"]
+        best = max(targets, key=lambda d: d.score) if targets else None
+        has_target = best is not None
+
+        # Last target box BB^i_{k-1}, forgotten feature_memory_s after the last sighting.
+        last_bbox = self._last_bbox
+        if last_bbox is not None and t_ok and self._last_target_t is not None:
+            if t - self._last_target_t > self.cfg.feature_memory_s:
+                last_bbox = None
+
+        # eq. 28: overlap ratio against the last target box.
+        max_or = 0.0
+        occluding: Detection | None = None
+        if last_bbox is not None:
+            for det in others:
+                r = overlap_ratio(det.bbox, last_bbox)
+                if r > max_or:
+                    max_or, occluding = r, det
+        theta_or = (max_or > self.cfg.lambda_or) and not has_target
+
+        # eq. 29-30: depth drop inside the last target box.
+        delta_z = 0.0
+        current_median: float | None = None
+        if last_bbox is not None and self._depth_history:
+            current_median = self._median_in(depth, last_bbox, intr)
+            if current_median is not None:
+                with np.errstate(over="ignore", invalid="ignore"):
+                    reference = float(np.mean([z for _, z in self._depth_history]))
+                    delta_z = reference - current_median
+                if not math.isfinite(delta_z):
+                    rejected.append("depth: reference depth overflowed; depth drop not computed")
+                    delta_z = 0.0
+        theta_depth = (delta_z > self.cfg.lambda_depth) and not has_target
+
+        # x_occ: what now covers the last target box.
+        occluder_point: np.ndarray | None = None
+        if theta_or or theta_depth:
+            if theta_or and occluding is not None and occluding.point is not None:
+                occluder_point = np.asarray(occluding.point, dtype=np.float64)
+            else:
+                z = current_median if current_median is not None else self._median_in(depth, last_bbox, intr)
+                if z is not None and last_bbox is not None:
+                    occluder_point = self._back_project(frame, last_bbox, z)
+
+        people_pts = [p.point for p in persons if p.point is not None]
+        people = np.asarray(people_pts, dtype=np.float64).reshape(-1, 3)
+
+        # Update the history.
+        if t_ok:
+            self._last_t = float(t)
+            if best is not None:
+                self._last_bbox = best.bbox
+                self._last_target_t = float(t)
+                z_target = self._median_in(depth, best.bbox, intr)
+                if z_target is not None:
+                    self._depth_history.append((float(t), z_target))
+                while self._depth_history and self._depth_history[0][0] < t - self.cfg.depth_window_s:
+                    self._depth_history.popleft()
+            elif last_bbox is None:
+                self._last_bbox = None
+                self._last_target_t = None
+                self._depth_history.clear()
+
+        return Features(
+            target=has_target,
+            overlap=bool(theta_or),
+            depth_drop=bool(theta_depth),
+            human=bool(persons),
+            overlap_ratio=float(max_or),
+            depth_drop_m=float(delta_z),
+            target_point=None if best is None or best.point is None else np.asarray(best.point, dtype=np.float64),
+            target_bbox=None if best is None else best.bbox,
+            occluder_point=occluder_point,
+            people=people,
+            rejected=tuple(rejected),
+        )
