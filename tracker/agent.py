@@ -17,6 +17,7 @@ validated at once, queued under a lock and applied at the start of the next cycl
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -34,6 +35,7 @@ from .kinematics import camera_pose, camera_poses, look_at_angles
 from .motion import MotionContext
 from .particles import ParticleFilter
 from .safety import SafetyLayer
+from .sensor import in_fov, occluded
 from .snapshot import ActionStatus, Override, Snapshot
 from .types import (
     Action,
@@ -72,7 +74,8 @@ class TrackerAgent:
         world: the static world the tracker knows (bounds and fixed obstacles).
         rng: random generator; or give ``seed``.
         method: decision method; defaults to ``config.planner.method``. ``despot`` and ``pomcp``
-            plan over the context POMDP; ``greedy`` picks the best view every cycle without a POMDP;
+            plan over the context POMDP; ``greedy`` tracks while the target is seen and otherwise
+            moves to the best view q* (eq. 21), without the POMDP;
             ``passive`` is a constant-velocity particle filter with head tracking only.
     """
 
@@ -127,6 +130,7 @@ class TrackerAgent:
         self._failed = False
         self._prev_command = Command()
         self._prev_context: Context | None = None
+        self._held_detections: list[np.ndarray] = []
         self.last_snapshot: Snapshot | None = None
 
     # ------------------------------------------------------- operator inputs
@@ -277,6 +281,70 @@ class TrackerAgent:
             self.filter = ParticleFilter(self.config, self._rng, initial_mean=mean, initial_cov=cov)
         return self.filter
 
+    def _gate_target(self, features: Features) -> Features:
+        """Hold back a target detection that the belief finds implausible until it is confirmed.
+
+        A single false positive far from the particle cloud would otherwise re-seed the filter
+        and flip the context to Visible; a real re-detection repeats in the next frames.
+        """
+        if features.target_point is None or self.filter is None:
+            self._held_detections.clear()
+            return features
+        cfg = self.config.agent
+        p = np.asarray(features.target_point, dtype=np.float64)
+        belief = self.filter.belief
+        cov = belief.covariance() + self.config.sensor.detection_variance * np.eye(3)
+        diff = p - belief.mean()
+        try:
+            m2 = float(diff @ np.linalg.solve(cov, diff))
+        except np.linalg.LinAlgError:
+            m2 = math.inf
+        if m2 <= cfg.gate_mahalanobis**2:
+            self._held_detections.clear()
+            return features
+        if self._held_detections and np.linalg.norm(p - self._held_detections[-1]) > cfg.gate_confirm_distance:
+            self._held_detections.clear()
+        self._held_detections.append(p)
+        if len(self._held_detections) >= cfg.gate_confirm_frames:
+            self._held_detections.clear()
+            return features
+        return dataclasses.replace(features, target=False, target_point=None, target_bbox=None,
+                                   rejected=features.rejected + ("target detection held back until confirmed",))
+
+    def _occlusion_evidence(self, features: Features, frame: Frame, pose: np.ndarray) -> Features:
+        """Keep theta_OR / theta_Depth up while the believed target position stays hidden.
+
+        Eq. 28-30 fire at the onset of an occlusion, from the last target box; once the robot moves
+        that box means nothing, and the bare absence of the features would read as Disappearance.
+        So after a loss the depth test of eq. 29-30 is also applied at the pixel of the current
+        estimate (a reading nearer than the estimate by lambda_depth: something is in front), and
+        when the estimate is out of view, an occluder found at the onset or placed by the operator
+        that lies on the line of sight keeps theta_OR up.
+        """
+        if features.target or self.filter is None:
+            return features
+        est = self.filter.estimate()
+        depth_drop, overlap = features.depth_drop, features.overlap
+        in_view = bool(in_fov(est[None], pose, frame.intrinsics, self.config.sensor)[0])
+        if in_view and frame.depth is not None and frame.depth.shape == (frame.intrinsics.height, frame.intrinsics.width):
+            pc = (est - pose[:3, 3]) @ pose[:3, :3]
+            u = int(frame.intrinsics.fx * pc[0] / pc[2] + frame.intrinsics.cx)
+            v = int(frame.intrinsics.fy * pc[1] / pc[2] + frame.intrinsics.cy)
+            r = self.config.agent.estimate_depth_window_px
+            patch = frame.depth[max(v - r, 0): v + r + 1, max(u - r, 0): u + r + 1]
+            valid = patch[np.isfinite(patch) & (patch > 0)]
+            if valid.size:
+                depth_drop |= bool(float(np.median(valid)) < pc[2] - self.config.context.lambda_depth)
+        elif not in_view:
+            with self._lock:
+                markers = tuple(self._markers.values())
+            found = markers + tuple(self._estimated_occluders)
+            if found:
+                overlap |= bool(occluded(est[None], pose[:3, 3], found)[0, 0])
+        if (depth_drop, overlap) == (features.depth_drop, features.overlap):
+            return features
+        return dataclasses.replace(features, depth_drop=depth_drop, overlap=overlap)
+
     def _all_occluders(self) -> tuple[Occluder, ...]:
         with self._lock:
             markers = tuple(self._markers.values())
@@ -377,11 +445,14 @@ class TrackerAgent:
         self._last_t, self._last_q = frame.t, q
 
         # 1. features (eq. 28-31); bad detections/depth are dropped with a reason.
-        features = self.features.extract(frame)
+        features = self._gate_target(self.features.extract(frame))
         events.extend(features.rejected)
         theta = features.as_array()
         pf = self._ensure_filter(frame, features)
         pose = camera_pose(q, cfg.head)
+        if self.method != "passive":
+            features = self._occlusion_evidence(features, frame, pose)
+            theta = features.as_array()
         if features.target:
             self._last_seen_t = frame.t
         elif self._last_seen_t is None:
@@ -426,14 +497,17 @@ class TrackerAgent:
             self.context.belief = b / b.sum()
 
         # 4. planning when the action completed, the context changed, or there is none yet.
-        most_likely = Context(int(np.argmax(self.context.belief)))
+        belief = self.context.belief
+        most_likely = Context(int(np.argmax(belief)))
+        context_changed = most_likely != self._prev_context and belief[most_likely] >= cfg.agent.context_change_confidence
         replan = (
             self._action is None
             or completed
-            or (cfg.agent.replan_on_context_change and most_likely != self._prev_context)
-            or self.method == "greedy"
+            or (cfg.agent.replan_on_context_change and context_changed)
+            or (self.method == "greedy" and features.target != (self._action == Action.TRACK))
         )
-        self._prev_context = most_likely
+        if self._prev_context is None or context_changed:
+            self._prev_context = most_likely
         inp = ExecutorInput(t=frame.t, q=q, features=features, estimate=estimate, q_star=self._q_star,
                             people=features.people, world=self.world)
         if self._failed or self._override == "stop":

@@ -186,7 +186,7 @@ class SensorConfig(_Section):
     """d_max: maximum distance at which targets are recognised (appendix: 10 m)."""
     p_d: float = field(default=0.95, metadata=_range(0.0, 1.0))
     """p_d: true-positive detection probability inside the FOV (appendix: 0.95)."""
-    p_e: float = field(default=0.05, metadata=_range(0.0, 1.0, hi_open=True))
+    p_e: float = field(default=0.01, metadata=_range(0.0, 1.0, hi_open=True))
     """p_e: probability of a (false) detection when the target is outside the FOV (not given)."""
     detection_variance: float = field(default=0.25, metadata=_range(0.0, lo_open=True))
     """Sigma: isotropic variance (m^2) of a target detection's 3D point (appendix: 0.25)."""
@@ -243,11 +243,14 @@ class ContextConfig(_Section):
             (0.95, 0.03, 0.03, 0.03),  # theta_Target
             (0.05, 0.70, 0.05, 0.05),  # theta_OR
             (0.05, 0.70, 0.08, 0.08),  # theta_Depth
-            (0.40, 0.40, 0.75, 0.20),  # theta_Human
+            (0.40, 0.40, 0.75, 0.75),  # theta_Human
         ),
         metadata=_range(1e-6, 1.0 - 1e-6),
     )
-    """Rows theta_Target, theta_OR, theta_Depth, theta_Human; columns V, O, D, I: p(theta_i=1|s)."""
+    """Rows theta_Target, theta_OR, theta_Depth, theta_Human; columns V, O, D, I: p(theta_i=1|s).
+
+    The paper gives no numbers. Irrecoverable has the same column as Disappearance: no feature
+    tells the two apart, so only the transitions (and the failure timeout) lead to Irrecoverable."""
     transition_track: tuple[tuple[float, ...], ...] = field(
         default=(
             (0.90, 0.04, 0.05, 0.01),
@@ -457,6 +460,8 @@ class AgentConfig(_Section):
     """A re-location counts only if the estimate is within this distance (m) of the truth."""
     replan_on_context_change: bool = True
     """Replan as soon as the most likely context changes, not only when the action completes."""
+    context_change_confidence: float = field(default=0.7, metadata=_range(0.0, 1.0))
+    """A change of the most likely context triggers a replan once its probability exceeds this."""
     cycle_stall_s: float = field(default=0.3, metadata=_range(0.0, lo_open=True))
     """Watchdog: a cycle slower than this stops the base."""
     input_stale_s: float = field(default=0.5, metadata=_range(0.0, lo_open=True))
@@ -471,6 +476,15 @@ class AgentConfig(_Section):
     """Longer gaps between frames are treated as this long in the prediction (after a dropout)."""
     initial_variance: float = field(default=1.0, metadata=_range(0.0, lo_open=True))
     """Variance (m^2) of the particle cloud seeded before the first detection, 2 m in front of the robot."""
+    gate_mahalanobis: float = field(default=4.0, metadata=_range(0.0, lo_open=True))
+    """A target detection farther than this (Mahalanobis, against the particle cloud inflated by
+    the detection variance) is held back until it is confirmed (a guard against false positives)."""
+    gate_confirm_frames: int = field(default=2, metadata=_range(1, 100))
+    """Consecutive consistent detections that confirm a held-back detection."""
+    gate_confirm_distance: float = field(default=0.3, metadata=_range(0.0, lo_open=True))
+    """Held-back detections within this distance (m) of each other count as consistent."""
+    estimate_depth_window_px: int = field(default=2, metadata=_range(0, 50))
+    """Half-size (px) of the depth window read at the estimate's pixel for the occlusion evidence."""
     marker_min_robot_distance: float = field(default=0.35, metadata=_range(0.0))
     """An operator's occlusion marker must keep this far (m) from the robot's base centre."""
 

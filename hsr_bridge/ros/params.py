@@ -1,0 +1,297 @@
+"""Every ROS-side name and number of the HSR bridge, with the HSR's defaults.
+
+Topic names, frames, joint names, QoS, time-sync slop, command rates, staleness limits and the
+detector front end live in :class:`RosParams`; the robot's kinematic limits are the tracker's
+(``TrackerConfig.limits``). Load from a ROS-style YAML parameter file::
+
+    activetrack:
+      ros__parameters:
+        topics:
+          odometry: /omni_base_controller/wheel_odom
+        detector:
+          kind: aruco
+
+(any top-level node name, ``/**`` included; nested tables or dotted keys such as
+``topics.odometry``). Unknown keys raise :class:`ParamsError` naming the dotted key. Defaults are
+from shared/reference/hsr_ros2.md. No rclpy here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+from hsr_bridge.detectors import DetectorConfig
+
+__all__ = [
+    "ParamsError",
+    "TopicNames",
+    "FrameNames",
+    "JointNames",
+    "QosParams",
+    "SyncParams",
+    "CommandParams",
+    "LivenessParams",
+    "RosParams",
+    "load_params",
+    "params_from_dict",
+    "flatten_params",
+]
+
+
+class ParamsError(ValueError):
+    """A parameter file or value is wrong; the message starts with the dotted key."""
+
+
+@dataclass(frozen=True)
+class TopicNames:
+    """Topic names (ROS 2 HSR; ROS 1's ``/hsrb/`` prefix is gone). ``""`` disables an optional topic."""
+
+    cmd_vel: str = "/omni_base_controller/cmd_vel"
+    """geometry_msgs/Twist base velocity (older Foxy robots: /omni_base_controller/command_velocity)."""
+    odometry: str = "/omni_base_controller/wheel_odom"
+    """nav_msgs/Odometry (Gazebo: /odom; newer bringups also /switched_odom)."""
+    joint_states: str = "/joint_states"
+    """sensor_msgs/JointState with head_pan_joint and head_tilt_joint."""
+    head_trajectory: str = "/head_trajectory_controller/joint_trajectory"
+    """trajectory_msgs/JointTrajectory head goals."""
+    rgb: str = "/head_rgbd_sensor/rgb/image_rect_color"
+    rgb_info: str = "/head_rgbd_sensor/rgb/camera_info"
+    depth: str = "/head_rgbd_sensor/depth_registered/image_rect_raw"
+    """Depth registered to the RGB image: 16UC1 mm (real robot) or 32FC1 m (Gazebo)."""
+    depth_info: str = "/head_rgbd_sensor/depth_registered/camera_info"
+    scan: str = "/scan"
+    """sensor_msgs/LaserScan (optional; "" to ignore)."""
+    ground_truth: str = ""
+    """std_msgs/String JSON from the fake HSR (debug only; "" on the real robot)."""
+
+
+@dataclass(frozen=True)
+class FrameNames:
+    """TF frame names (REP-103)."""
+
+    map: str = "map"
+    odom: str = "odom"
+    base: str = "base_footprint"
+    camera: str = "head_rgbd_sensor_rgb_frame"
+    """Optical frame of the RGB image (z forward)."""
+
+
+@dataclass(frozen=True)
+class JointNames:
+    """Head joint names in JointState and JointTrajectory."""
+
+    pan: str = "head_pan_joint"
+    tilt: str = "head_tilt_joint"
+
+
+@dataclass(frozen=True)
+class QosParams:
+    """Quality of service. Subscriptions are best effort, which matches any publisher."""
+
+    sensor_depth: int = 5
+    """History depth of sensor subscriptions."""
+    cmd_vel_reliability: Literal["best_effort", "reliable"] = "best_effort"
+    """The HSR's cmd_vel subscriber is SensorDataQoS (best effort); "reliable" also matches it."""
+    cmd_vel_depth: int = 1
+    head_reliability: Literal["best_effort", "reliable"] = "reliable"
+    head_depth: int = 1
+
+
+@dataclass(frozen=True)
+class SyncParams:
+    """Approximate time synchronisation of the inputs into Frames."""
+
+    image_slop_s: float = 0.05
+    """RGB and depth stamps may differ by at most this (s)."""
+    state_slop_s: float = 0.15
+    """Odometry and joint states are taken nearest the image stamp, within this (s)."""
+    queue_size: int = 10
+    """Messages kept per input while waiting for partners."""
+
+
+@dataclass(frozen=True)
+class CommandParams:
+    """How commands go out."""
+
+    rate_hz: float = 20.0
+    """Twist republish rate while moving (the HSR zeroes velocity after 0.5 s without one)."""
+    hold_s: float = 0.4
+    """A base command older than this (no newer ``command()``) is replaced by zero."""
+    odom_stale_s: float = 0.5
+    """Odometry older than this (wall time since arrival) stops the base."""
+    zero_repeats: int = 3
+    """Zero twists sent after motion ends, so the stop is not lost on a best-effort link."""
+    head_min_duration_s: float = 0.2
+    """Shortest ``time_from_start`` of a head goal; longer goals follow the head velocity limit."""
+    head_epsilon: float = 0.005
+    """A head goal closer than this (rad) to the last one sent is not resent..."""
+    head_republish_s: float = 1.0
+    """...unless this long has passed."""
+
+
+@dataclass(frozen=True)
+class LivenessParams:
+    """Which topics are alive."""
+
+    startup_wait_s: float = 3.0
+    """After this long, topics that have not delivered a message are reported silent."""
+    warn_period_s: float = 5.0
+    """A warning of one kind is logged at most once per this period (with a count of repeats)."""
+
+
+@dataclass(frozen=True)
+class RosParams:
+    """All ROS-side parameters of activetrack on the HSR."""
+
+    node_name: str = "activetrack"
+    topics: TopicNames = field(default_factory=TopicNames)
+    frames: FrameNames = field(default_factory=FrameNames)
+    joints: JointNames = field(default_factory=JointNames)
+    qos: QosParams = field(default_factory=QosParams)
+    sync: SyncParams = field(default_factory=SyncParams)
+    command: CommandParams = field(default_factory=CommandParams)
+    liveness: LivenessParams = field(default_factory=LivenessParams)
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    map_from_odom: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Fixed (x, y, yaw) of ``odom`` in ``map`` (no TF here: the tracker works in the odometry frame)."""
+    world: str = ""
+    """World the agent knows (bare name such as "lab" or a file); "" = an empty floor of ``world_bounds``."""
+    world_bounds: tuple[float, float, float, float] = (-10.0, 10.0, -10.0, 10.0)
+    """(x_min, x_max, y_min, y_max) of the empty world used when ``world`` is ""."""
+    resize_to_config: bool = True
+    """Frames are resized to ``TrackerConfig.camera`` width x height after detection."""
+
+
+def _hint_is_dataclass(hint: Any) -> bool:
+    return isinstance(hint, type) and dataclasses.is_dataclass(hint)
+
+
+def _convert(value: Any, hint: Any, key: str) -> Any:
+    origin = typing.get_origin(hint)
+    if origin is Literal:
+        if value not in typing.get_args(hint):
+            raise ParamsError(f"{key}: {value!r} is not one of {list(typing.get_args(hint))}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ParamsError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParamsError(f"{key}: expected an integer, got {value!r}")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ParamsError(f"{key}: expected a finite number, got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ParamsError(f"{key}: expected a string, got {value!r}")
+        return value
+    if origin in (tuple, typing.Union, types.UnionType) or hint is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ParamsError(f"{key}: expected a list, got {value!r}")
+        return _deep_tuple(value)
+    return value
+
+
+def _deep_tuple(value: Any) -> Any:
+    if isinstance(value, (list, tuple)):
+        return tuple(_deep_tuple(v) for v in value)
+    return value
+
+
+def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
+    if not isinstance(data, Mapping):
+        raise ParamsError(f"{prefix}: expected a table, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        key = f"{prefix}.{name}" if prefix else name
+        if name not in names:
+            raise ParamsError(f"{key}: unknown parameter (known: {', '.join(sorted(names))})")
+        hint = hints[name]
+        kwargs[name] = _build(hint, value, key) if _hint_is_dataclass(hint) else _convert(value, hint, key)
+    return cls(**kwargs)
+
+
+def _unflatten(data: Mapping[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        parts = str(key).split(".")
+        node = out
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ParamsError(f"{key}: conflicts with a scalar parameter {p!r}")
+        if isinstance(value, Mapping):
+            node.setdefault(parts[-1], {}).update(_unflatten(value))
+        else:
+            node[parts[-1]] = value
+    return out
+
+
+def params_from_dict(data: Mapping[str, Any]) -> RosParams:
+    """RosParams from a nested (or dotted-key) mapping; missing keys keep the HSR defaults."""
+    return _build(RosParams, _unflatten(data), "")
+
+
+def load_params(path: str | Path | None = None, *, overrides: Mapping[str, Any] | None = None) -> RosParams:
+    """Load a ROS-style YAML parameter file (``<node>: ros__parameters: {...}``) or a plain mapping.
+
+    Args:
+        path: the YAML file; None gives the HSR defaults.
+        overrides: dotted keys applied on top (e.g. ``{"topics.odometry": "/odom"}``).
+    """
+    import yaml
+
+    data: dict[str, Any] = {}
+    if path is not None:
+        path = Path(path)
+        try:
+            doc = yaml.safe_load(path.read_text())
+        except FileNotFoundError:
+            raise ParamsError(f"{path}: no such parameter file") from None
+        except yaml.YAMLError as err:
+            raise ParamsError(f"{path}: not valid YAML: {err}") from None
+        doc = doc or {}
+        if not isinstance(doc, Mapping):
+            raise ParamsError(f"{path}: expected a mapping at the top level")
+        sections = [v["ros__parameters"] for v in doc.values() if isinstance(v, Mapping) and "ros__parameters" in v]
+        if sections:
+            for s in sections:
+                data.update(_unflatten(s or {}))
+        else:
+            data = _unflatten(doc)
+    merged = _merge(data, _unflatten(overrides or {}))
+    try:
+        return params_from_dict(merged)
+    except ParamsError as err:
+        raise ParamsError(f"{path}: {err}" if path is not None else str(err)) from None
+
+
+def _merge(a: dict[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def flatten_params(params: Any, prefix: str = "") -> dict[str, Any]:
+    """Dotted-key view of a params dataclass, e.g. ``{"topics.cmd_vel": "/omni_base_controller/cmd_vel", ...}``."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(params):
+        value = getattr(params, f.name)
+        key = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value):
+            out.update(flatten_params(value, key + "."))
+        else:
+            out[key] = value
+    return out

@@ -1,0 +1,191 @@
+"""Simulated RGB-D camera: depth, instance labels and flat-shaded RGB by vectorised ray casting.
+
+Each pixel (u, v) casts one ray through its centre, ``d_cam = ((u + .5 - cx) / fx, (v + .5 - cy) / fy, 1)``
+in the optical frame; because the optical-axis component is 1, the ray parameter of a hit
+*is* the depth (optical-axis z). Per frame the directions are rotated into ``map`` once; then
+every primitive is tested only against the rays inside its projected bounding rectangle
+(near-plane clipped), so small objects cost a few pixels and primitives outside the frustum
+or beyond range cost nothing. The floor (z = 0) is a closed-form plane hit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tracker.types import CameraIntrinsics
+
+from .geometry import Box, Primitive, aabb, ray_primitive, surface_normals
+from .world import FLOOR_ID, NO_HIT_ID
+
+__all__ = ["RenderResult", "DepthCamera"]
+
+_NEAR = 1e-3
+# corner index pairs of the 12 edges of a box whose corners are enumerated as bits (x, y, z)
+_EDGES = np.array([(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)])
+_CORNER_BITS = np.array([[(i >> 0) & 1, (i >> 1) & 1, (i >> 2) & 1] for i in range(8)], dtype=np.float64)
+
+
+@dataclass
+class RenderResult:
+    """One rendered image.
+
+    Attributes:
+        depth: (H, W) float32 optical-axis depth (m); NaN for no hit, nearer than d_min or beyond d_max.
+        labels: (H, W) int32 instance ids (see :mod:`.world`); 0 where nothing is hit within d_max.
+        rgb: (H, W, 3) uint8 flat-shaded colours, or None if not requested.
+        projected: (num_ids,) int: pixels each instance would cover with nothing in front of it
+            (within d_max): the denominator of the visible fraction.
+        rects: instance id -> (v0, v1, u0, u1) pixel rectangle that bounds its projection.
+        hit_t: (H, W) float64 nearest hit (inf = none), before range cuts.
+    """
+
+    depth: np.ndarray
+    labels: np.ndarray
+    rgb: np.ndarray | None
+    projected: np.ndarray
+    rects: dict[int, tuple[int, int, int, int]]
+    hit_t: np.ndarray
+
+
+class DepthCamera:
+    """Ray-casting RGB-D camera with fixed intrinsics and range limits.
+
+    Args:
+        intrinsics: pinhole intrinsics (use ``CameraIntrinsics.from_fov(w, h, 58, 45)`` for an Xtion).
+        d_min, d_max: depth range (m); depth outside it is NaN. Labels extend to d_max.
+    """
+
+    def __init__(self, intrinsics: CameraIntrinsics, *, d_min: float = 0.4, d_max: float = 10.0):
+        self.intrinsics = intrinsics
+        self.d_min = float(d_min)
+        self.d_max = float(d_max)
+        w, h = intrinsics.width, intrinsics.height
+        u = (np.arange(w) + 0.5 - intrinsics.cx) / intrinsics.fx
+        v = (np.arange(h) + 0.5 - intrinsics.cy) / intrinsics.fy
+        self._rays_cam = np.stack(np.broadcast_arrays(u[None, :], v[:, None], np.ones((h, w))), axis=-1).reshape(-1, 3)
+
+    def ray_directions(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Map-frame direction components (H, W) of every pixel ray for a camera pose T_map_camera."""
+        h, w = self.intrinsics.height, self.intrinsics.width
+        d = self._rays_cam @ np.asarray(pose)[:3, :3].T
+        return d[:, 0].reshape(h, w), d[:, 1].reshape(h, w), d[:, 2].reshape(h, w)
+
+    def _rects(self, pose: np.ndarray, lowers: np.ndarray, uppers: np.ndarray) -> np.ndarray:
+        """(K, 4) pixel rectangles (v0, v1, u0, u1) bounding the primitives' boxes; empty = culled."""
+        k = lowers.shape[0]
+        intr = self.intrinsics
+        corners = lowers[:, None, :] + _CORNER_BITS[None] * (uppers - lowers)[:, None, :]  # (K, 8, 3)
+        r = pose[:3, :3]
+        pc = (corners - pose[:3, 3]) @ r  # (K, 8, 3) optical frame
+        z = pc[..., 2]
+        a = pc[:, _EDGES[:, 0]]
+        b = pc[:, _EDGES[:, 1]]
+        za, zb = a[..., 2], b[..., 2]
+        crosses = (za - _NEAR) * (zb - _NEAR) < 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.where(crosses, (_NEAR - za) / (zb - za), 0.0)
+        clip = a + s[..., None] * (b - a)  # points on the near plane
+        pts = np.concatenate([pc, clip], axis=1)  # (K, 20, 3)
+        valid = np.concatenate([z >= _NEAR, crosses], axis=1)
+        pz = np.where(valid, pts[..., 2], 1.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uu = intr.fx * pts[..., 0] / pz + intr.cx
+            vv = intr.fy * pts[..., 1] / pz + intr.cy
+        big = 1e9
+        u_lo = np.where(valid, uu, big).min(axis=1)
+        u_hi = np.where(valid, uu, -big).max(axis=1)
+        v_lo = np.where(valid, vv, big).min(axis=1)
+        v_hi = np.where(valid, vv, -big).max(axis=1)
+        out = np.empty((k, 4), dtype=np.int64)
+        out[:, 0] = np.clip(np.floor(v_lo) - 1, 0, intr.height)
+        out[:, 1] = np.clip(np.floor(v_hi) + 2, 0, intr.height)
+        out[:, 2] = np.clip(np.floor(u_lo) - 1, 0, intr.width)
+        out[:, 3] = np.clip(np.floor(u_hi) + 2, 0, intr.width)
+        culled = ~valid.any(axis=1) | (z.min(axis=1) > self.d_max)
+        out[culled] = 0
+        return out
+
+    def render(self, pose: np.ndarray, primitives: list[tuple[int, Primitive]], num_ids: int, *,
+               colors: np.ndarray | None = None, rgb: bool = False) -> RenderResult:
+        """Cast every pixel's ray against the floor and the primitives.
+
+        Args:
+            pose: (4, 4) T_map_camera (optical frame).
+            primitives: (instance id, primitive) pairs.
+            num_ids: number of instance ids (size of ``projected``).
+            colors: (num_ids, 3) uint8 colours, required for ``rgb``.
+            rgb: also produce a flat-shaded colour image.
+        """
+        pose = np.asarray(pose, dtype=np.float64)
+        h, w = self.intrinsics.height, self.intrinsics.width
+        o = pose[:3, 3]
+        dx, dy, dz = self.ray_directions(pose)
+        with np.errstate(divide="ignore"):
+            inv = (1.0 / dx, 1.0 / dy, 1.0 / dz)
+        # floor plane z = 0, seen from above
+        if o[2] > 0:
+            t_floor = np.where(dz < 0, -o[2] * inv[2], np.inf)
+        else:
+            t_floor = np.full((h, w), np.inf)
+        hit_t = t_floor
+        labels = np.where(np.isfinite(t_floor), FLOOR_ID, NO_HIT_ID).astype(np.int32)
+        prim_index = np.full((h, w), -1, dtype=np.int32) if rgb else None
+        prim_rects: list[tuple[int, int, int, int]] = []
+        projected = np.zeros(num_ids, dtype=np.int64)
+        rects: dict[int, tuple[int, int, int, int]] = {}
+        if primitives:
+            boxes = [aabb(p) for _, p in primitives]
+            lowers = np.array([b[0] for b in boxes])
+            uppers = np.array([b[1] for b in boxes])
+            rect_arr = self._rects(pose, lowers, uppers)
+            for k, (iid, prim) in enumerate(primitives):
+                v0, v1, u0, u1 = (int(x) for x in rect_arr[k])
+                if v1 <= v0 or u1 <= u0:
+                    continue
+                sl = (slice(v0, v1), slice(u0, u1))
+                t = ray_primitive(prim, o, dx[sl], dy[sl], dz[sl],
+                                  inv=(inv[0][sl], inv[1][sl], inv[2][sl]) if isinstance(prim, Box) else None)
+                projected[iid] += int(np.count_nonzero(t <= self.d_max))
+                cur = hit_t[sl]
+                closer = t < cur
+                if not closer.any():
+                    continue
+                hit_t[sl] = np.where(closer, t, cur)
+                labels[sl][closer] = iid
+                if prim_index is not None:
+                    prim_index[sl][closer] = k
+                    prim_rects.append((k, v0, v1, u0, u1))
+                r = rects.get(iid)
+                rects[iid] = (v0, v1, u0, u1) if r is None else (min(r[0], v0), max(r[1], v1), min(r[2], u0), max(r[3], u1))
+        labels[hit_t > self.d_max] = NO_HIT_ID
+        depth = hit_t.astype(np.float32)
+        depth[(hit_t < self.d_min) | (hit_t > self.d_max)] = np.nan
+        image = None
+        if rgb:
+            image = self._shade(o, (dx, dy, dz), hit_t, labels, prim_index, prim_rects, primitives, colors)
+        return RenderResult(depth=depth, labels=labels, rgb=image, projected=projected, rects=rects, hit_t=hit_t)
+
+    def _shade(self, o, d, hit_t, labels, prim_index, prim_rects, primitives, colors) -> np.ndarray:
+        """Flat colour per instance times a Lambert-like factor 0.35 + 0.65 |n . view|; fog with depth."""
+        if colors is None:
+            raise ValueError("render(rgb=True) needs colors (num_ids, 3)")
+        dx, dy, dz = d
+        norm = np.sqrt(dx * dx + dy * dy + dz * dz)
+        # floor (normal +z) and anything else start from the floor's factor
+        shade = 0.35 + 0.65 * np.abs(dz) / norm
+        for k, v0, v1, u0, u1 in prim_rects:
+            sl = (slice(v0, v1), slice(u0, u1))
+            m = prim_index[sl] == k
+            if not m.any():
+                continue
+            t = hit_t[sl][m]
+            ddx, ddy, ddz = dx[sl][m], dy[sl][m], dz[sl][m]
+            nx, ny, nz = surface_normals(primitives[k][1], o[0] + t * ddx, o[1] + t * ddy, o[2] + t * ddz)
+            shade[sl][m] = 0.35 + 0.65 * np.abs(nx * ddx + ny * ddy + nz * ddz) / norm[sl][m]
+        col = np.asarray(colors, dtype=np.float32)[labels]
+        fog = np.clip(1.0 - 0.03 * np.where(np.isfinite(hit_t), hit_t, 0.0), 0.6, 1.0)
+        img = col * (shade * fog)[..., None].astype(np.float32)
+        img[labels == NO_HIT_ID] = (25, 25, 35)
+        return np.clip(img, 0, 255).astype(np.uint8)

@@ -1,0 +1,198 @@
+"""End-to-end tests of the dashboard in a real headless Chromium (Debian ``chromium`` + pip playwright).
+
+The whole demo runs in-process (simulator, agent, runner, dashboard on a free port); the browser
+loads the page, sees the scene nodes, clicks Stop, chooses ActiveMove, and a second browser sees
+the same state. A screenshot is saved as a test artifact (``$ACTIVETRACK_ARTIFACTS`` or pytest's
+tmp dir); with ``ACTIVETRACK_SCREENSHOT=docs/dashboard.png`` the screenshot taken during the
+occlusion is written there too (this is how the README's picture is made).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.browser
+
+from playwright.sync_api import sync_playwright  # noqa: E402
+
+from tracker.types import Action, Command, Context  # noqa: E402
+from webui._panels import PanelOptions  # noqa: E402
+from webui.dashboard import DashboardOptions  # noqa: E402
+from webui.demo import build_demo  # noqa: E402
+
+CHROMIUM = os.environ.get("ACTIVETRACK_CHROMIUM", "/usr/bin/chromium")
+LAUNCH_ARGS = [
+    "--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader-webgl", "--enable-unsafe-swiftshader",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+]
+
+
+def wait_until(predicate, timeout: float = 20.0, what: str = "condition"):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def demo():
+    if not Path(CHROMIUM).exists() and shutil.which("chromium") is None:
+        raise RuntimeError(f"chromium not found at {CHROMIUM}: install it with `apt-get install -y chromium`")
+    # Gentle display rates: the browser renders WebGL in software on a shared 2-core machine.
+    options = DashboardOptions(max_update_hz=5.0, panels=PanelOptions(image_period_s=0.5, plot_period_s=1.0))
+    app = build_demo(scenario="occlusion", seed=0, port=0, options=options)
+    yield app
+    app.close()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=LAUNCH_ARGS, headless=True)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def page(demo, browser):
+    p = open_page(browser, demo.url)
+    yield p
+    p.close()
+
+
+def open_page(browser, url: str, *, width: int = 900, height: int = 650):
+    # Software WebGL on a small machine: keep pages small except the one for the screenshot.
+    page = browser.new_page(viewport={"width": width, "height": height})
+    page.goto(url)
+    page.wait_for_function("!document.body.innerText.includes('Connecting')", timeout=60_000)
+    return page
+
+
+def wait_node(page, name: str) -> None:
+    page.wait_for_function(f"window.__viserMutable && window.__viserMutable.nodeRefFromName[{name!r}] !== undefined",
+                           timeout=60_000)
+
+
+def choose_override(page, label: str) -> None:
+    page.get_by_label("Override").click(force=True, no_wait_after=True)
+    option = page.get_by_role("option", name=label, exact=True)
+    option.wait_for(state="visible", timeout=60_000)
+    option.click(force=True, no_wait_after=True)
+
+
+def artifacts_dir(tmp_path_factory) -> Path:
+    env = os.environ.get("ACTIVETRACK_ARTIFACTS")
+    d = Path(env) if env else tmp_path_factory.mktemp("artifacts")
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def test_page_connects_and_shows_particles_and_frustums(demo, page, tmp_path_factory):
+    for name in ("/belief/particles", "/camera/fov", "/plan/q_star", "/robot", "/belief/estimate"):
+        wait_node(page, name)
+    # The particle cloud arrived with all its points (largest position buffer under the node).
+    n_points = page.wait_for_function(
+        """() => { let best = 0; const root = window.__viserMutable.nodeRefFromName['/belief/particles'];
+                   root.traverse(o => { const p = o.geometry && o.geometry.attributes && o.geometry.attributes.position;
+                                        if (p) best = Math.max(best, p.count); });
+                   return best >= 2 ? best : 0; }""", timeout=30_000).json_value()
+    assert n_points == demo.agent.config.particles.num_particles
+    assert "Context belief" in page.inner_text("body")
+    # Run at max speed until the scenario's box hides the target and the belief says Occluded, and pause
+    # right there (from a runner listener, so the moment is not missed), then take the picture.
+    occluded = threading.Event()
+
+    def pause_at_occlusion(snap, frame) -> None:
+        if not occluded.is_set() and snap is demo.agent.last_snapshot \
+                and int(np.argmax(snap.context_belief)) == Context.OCCLUDED \
+                and demo.sim.ground_truth().target_status == "occluded":
+            demo.simulation.set_paused(True)
+            occluded.set()
+
+    demo.simulation.set_speed(float("inf"))
+    demo.simulation.reset()   # from the start: the scenario's box slides in after ~5 s of tracking
+    demo.runner.add_listener(pause_at_occlusion)
+    assert occluded.wait(120), "the occlusion scenario never reached an occlusion"
+    demo.simulation.set_speed(1.0)
+    try:
+        page.set_viewport_size({"width": 1400, "height": 900})
+        hide = page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
+        frame = demo.agent.last_snapshot.t
+        page.wait_for_function("document.body.innerText.includes('t = %.1f s')" % frame, timeout=60_000)
+        time.sleep(2.0)
+        shot = artifacts_dir(tmp_path_factory) / "dashboard_occlusion.png"
+        page.screenshot(path=str(shot))
+        hide.evaluate("e => e.remove()")
+        page.set_viewport_size({"width": 900, "height": 650})
+    finally:
+        demo.simulation.set_paused(False)
+    assert shot.stat().st_size > 10_000
+    target = os.environ.get("ACTIVETRACK_SCREENSHOT")
+    if target:
+        Path(target).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(shot, target)
+
+
+def test_stop_button_zeroes_the_command_and_resume_releases(demo, page):
+    sent: list[Command] = []
+    robot = demo.runner.robot
+    original = robot.command
+
+    def spy(command: Command) -> None:
+        sent.append(command)
+        original(command)
+
+    robot.command = spy  # type: ignore[method-assign]
+    try:
+        page.get_by_role("button", name="STOP", exact=True).click(force=True, no_wait_after=True)
+        wait_until(lambda: demo.agent.last_snapshot.stopped, 60, "the latched stop")
+        n = len(sent)
+        wait_until(lambda: len(sent) >= n + 5, 60, "five more cycles")
+        assert all(c.is_base_zero for c in sent[n:])
+        assert np.allclose(robot.robot.v_goal, 0.0)   # the simulated base was told to stand still
+        page.wait_for_function("document.body.innerText.includes('STOPPED')", timeout=60_000)
+        page.get_by_role("button", name="Resume", exact=True).click(force=True, no_wait_after=True)
+        wait_until(lambda: not demo.agent.last_snapshot.stopped, 60, "resume")
+    finally:
+        robot.command = original  # type: ignore[method-assign]
+    assert [e.kind for e in demo.agent.operator_log].count("stop") >= 1
+
+
+def test_marker_outside_the_world_is_refused_with_a_notification(demo, page):
+    x1 = demo.agent.world.bounds[1]
+    x_field = page.get_by_label("Position (x, y)")      # the vector's first (x) field
+    x_field.fill(str(x1 + 10.0))
+    x_field.press("Enter")
+    wait_until(lambda: demo.dashboard.controls.marker_xy.value[0] == x1 + 10.0, 60, "the position field")
+    page.get_by_role("button", name="Place marker", exact=True).click(force=True, no_wait_after=True)
+    page.wait_for_function("document.body.innerText.includes('outside the world')", timeout=60_000)
+    assert demo.agent.occluders == ()
+    assert demo.runner.last_error is None and demo.runner._thread.is_alive()
+
+
+def test_active_move_override_changes_the_action_and_shows_in_a_second_browser(demo, browser, page):
+    # Last test: the new page is in front (a background page renders no frames, so it is only read).
+    other = open_page(browser, demo.url, width=640, height=480)
+    wait_node(other, "/robot")
+    choose_override(other, "ActiveMove")
+    wait_until(lambda: (s := demo.agent.last_snapshot).override == "active_move" and s.action == Action.ACTIVE_MOVE,
+               60, "the agent to run ActiveMove")
+    for p in (other, page):   # the action from one browser shows in both
+        p.wait_for_function("document.body.innerText.includes('OVERRIDE: ACTIVE_MOVE')", timeout=60_000)
+    choose_override(other, "Auto")
+    wait_until(lambda: demo.agent.last_snapshot.override == "auto", 60, "override auto")
+    page.wait_for_function("!document.body.innerText.includes('OVERRIDE: ACTIVE_MOVE')", timeout=60_000)
+    assert page.get_by_label("Override").input_value() == "Auto"
+    kinds = [(e.kind, e.detail) for e in demo.agent.operator_log]
+    assert ("override", "active_move") in kinds and ("override", "auto") in kinds
+    other.close()

@@ -1,0 +1,339 @@
+"""In-process tests of the dashboard on its viser handles (no browser).
+
+The agent and runner are the real ones; the robot is a small scripted double of the Robot protocol
+(a target standing 2 m in front of the robot, detected whenever it projects into the image).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+
+viser = pytest.importorskip("viser")
+
+from tracker.agent import TrackerAgent
+from tracker.config import TrackerConfig
+from tracker.kinematics import camera_pose, project, world_to_camera
+from tracker.runner import AgentRunner
+from tracker.snapshot import Snapshot
+from tracker.types import (Action, CameraIntrinsics, Command, Detection, Frame, RobotConfiguration, SphereOccluder,
+                           WorldMap)
+from webui._controls import ray_floor_point
+from webui._panels import belief_html, draw_camera_image
+from webui._scene import colormap, utility_colors, weight_colors
+from webui.dashboard import Dashboard, cycle_record
+
+TARGET = np.array([2.0, 0.0, 0.8])
+WORLD = WorldMap(bounds=(-5.0, 5.0, -5.0, 5.0))
+
+
+class ScriptedRobot:
+    """Robot double: static target at TARGET, perfect detector, constant 5 m depth; records commands."""
+
+    def __init__(self, config: TrackerConfig, q: RobotConfiguration = RobotConfiguration()) -> None:
+        self.t = 0.0
+        self.q = q
+        self.intr = CameraIntrinsics.from_fov(config.camera.width, config.camera.height)
+        self.commands: list[Command] = []
+        self.visible = True
+
+    def observe(self) -> Frame:
+        self.t += 0.1
+        dets: tuple[Detection, ...] = ()
+        if self.visible:
+            u, v, z = project(world_to_camera(TARGET[None], camera_pose(self.q)), self.intr)
+            if np.isfinite(u[0]) and 0 <= u[0] < self.intr.width and 0 <= v[0] < self.intr.height:
+                dets = (Detection("target", (u[0] - 3, v[0] - 6, u[0] + 3, v[0] + 6), 0.9, tuple(TARGET)),)
+        depth = np.full((self.intr.height, self.intr.width), 5.0, np.float32)
+        return Frame(self.t, self.q, self.intr, dets, depth)
+
+    def command(self, command: Command) -> None:
+        self.commands.append(command)
+
+
+class FakeClient:
+    """Stands in for viser's ClientHandle where a callback sends a notification."""
+
+    def __init__(self) -> None:
+        self.notifications: list[tuple[str, str]] = []
+
+    def add_notification(self, title: str, body: str, **_: object) -> None:
+        self.notifications.append((title, body))
+
+
+@dataclass
+class Event:
+    client: object = None
+    target: object = None
+    phase: str = "end"
+    ray_origin: tuple = (0.0, 0.0, 1.0)
+    ray_direction: tuple = (0.0, 0.0, -1.0)
+
+
+@pytest.fixture
+def server():
+    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture
+def rig(server):
+    config = TrackerConfig()
+    robot = ScriptedRobot(config)
+    agent = TrackerAgent(config, world=WORLD, seed=0, method="greedy")
+    runner = AgentRunner(robot, agent)
+    dash = Dashboard(server, runner, config=config, world_map=WORLD, mode="ros")
+    yield dash, runner, robot
+    dash.close()
+
+
+def cycle(dash: Dashboard, runner: AgentRunner) -> Snapshot:
+    snap = runner.cycle()
+    dash.update(snap, None)
+    return snap
+
+
+def make_snapshot(**kw) -> Snapshot:
+    base = dict(t=1.0, q=RobotConfiguration(), particles=np.zeros((4, 3), np.float32), weights=np.full(4, 0.25),
+                estimate=np.array([2.0, 0.0, 0.8]), context_belief=np.array([0.7, 0.1, 0.1, 0.1]),
+                theta=np.array([1.0, 0, 0, 0]), action=Action.TRACK, action_status="running", override="auto",
+                q_star=None, candidates=np.zeros((0, 5)), candidate_utility=np.zeros(0), command=Command())
+    base.update(kw)
+    return Snapshot(**base)
+
+
+# --------------------------------------------------------------------------- colours and panels
+def test_weight_colours_follow_the_colour_map_by_relative_weight():
+    w = np.array([0.0, 1.0, 3.0, 6.0]) / 10.0  # relative to the max: 0, 1/6, 1/2, 1
+    c = weight_colors(w)
+    assert c.dtype == np.uint8
+    assert c[0].tolist() == [40, 40, 150]            # zero weight: first anchor
+    assert c[3].tolist() == [230, 30, 30]            # heaviest: last anchor
+    assert c[2].tolist() == [140, 195, 130]          # half way between anchors 1 and 2
+    assert c[1].tolist() == [35, 105, 185]           # half way between anchors 0 and 1
+    assert weight_colors(np.full(3, 1 / 3)).tolist() == [[230, 30, 30]] * 3
+    u = utility_colors(np.array([-2.0, 5.0, 1.5]))
+    assert u[0].tolist() == [40, 40, 150] and u[1].tolist() == [230, 30, 30]
+    assert u[2].tolist() == colormap(np.array([0.5]))[0].tolist()
+
+
+def test_belief_bars_mark_the_argmax_with_bar_widths():
+    text = belief_html(np.array([0.1, 0.6, 0.2, 0.1]))
+    assert text.count("ctx-argmax") == 1
+    assert 'ctx-row ctx-argmax" data-context="Occluded"' in text
+    assert "width:60.0%" in text and "width:20.0%" in text
+
+
+def test_camera_image_draws_detection_boxes_scaled_up():
+    intr = CameraIntrinsics.from_fov(160, 120)
+    rgb = np.zeros((120, 160, 3), np.uint8)
+    frame = Frame(0.0, RobotConfiguration(), intr, (Detection("target", (10, 20, 30, 40)),), rgb=rgb)
+    img = draw_camera_image(frame, min_width=320)
+    assert img.shape == (240, 320, 3)
+    # Box (10,20)-(30,40) at scale 2 -> left edge at x = 20, from y = 40 to 79; the target colour is green.
+    assert img[60, 20].tolist() == [60, 220, 60]
+    assert img[60, 40].tolist() == [0, 0, 0]  # inside the box stays the image
+
+
+# ------------------------------------------------------------------------------- scene handles
+def test_scene_holds_the_expected_nodes_and_updates_them_in_place(rig, server):
+    dash, runner, robot = rig
+    snap = cycle(dash, runner)
+    names = set(server.scene._handle_from_node_name)
+    for n in ("/robot", "/robot/head", "/camera", "/camera/fov", "/plan/q_star", "/plan/candidates",
+              "/belief/particles", "/belief/estimate", "/detections", "/world/floor_grid"):
+        assert n in names, n
+    particles = dash.scene.particles
+    assert particles.precision == "float32" and particles.points.dtype == np.float32
+    np.testing.assert_array_equal(particles.points, snap.particles)
+    # Camera of q = 0 by hand: pan joint (0, 0, 0.752) + tilt joint (0.02, 0, 0) + camera (-0.0798, 0.022, 0.2152).
+    np.testing.assert_allclose(dash.scene.camera.position, [-0.0598, 0.022, 0.9672], atol=1e-9)
+    import viser.transforms as vtf
+    r = vtf.SO3(np.asarray(dash.scene.camera.wxyz)).as_matrix()
+    np.testing.assert_allclose(r[:, 2], [1, 0, 0], atol=1e-9)   # optical z looks along map x
+    np.testing.assert_allclose(r[:, 1], [0, 0, -1], atol=1e-9)  # optical y points down
+    n_nodes = len(server.scene._handle_from_node_name)
+    for _ in range(4):
+        snap = cycle(dash, runner)
+    assert len(server.scene._handle_from_node_name) == n_nodes   # nothing re-created
+    assert dash.scene.particles is particles
+    # Colours of the drawn cloud follow this cycle's weights.
+    w = snap.weights
+    np.testing.assert_array_equal(particles.colors, weight_colors(w))
+    assert particles.colors[int(np.argmax(w))].tolist() == [230, 30, 30]
+    np.testing.assert_allclose(dash.scene.estimate.position, snap.estimate)
+    # The target detection's 3D point is drawn (green).
+    assert dash.scene.detections.visible
+    np.testing.assert_allclose(dash.scene.detections.points[0], TARGET, atol=1e-6)
+    assert dash.scene.detections.colors[0].tolist() == [30, 200, 60]
+
+
+def test_q_star_ghost_and_candidates_coloured_by_utility(server):
+    config = TrackerConfig()
+    dash = Dashboard(server, None, config=config, world_map=WORLD, mode="replay")
+    cands = np.array([[1.0, 1.0, 0, 0, 0], [1.0, -1.0, 0, 0, 0], [0.5, 0.0, 0, 0, 0]])
+    q_star = np.array([1.0, 1.0, -np.pi / 2, 0.0, 0.0])
+    snap = make_snapshot(q_star=q_star, candidates=cands, candidate_utility=np.array([3.0, -1.0, 1.0]))
+    dash.update(snap)
+    assert dash.scene.q_star.visible and dash.scene.q_star_arrow.visible
+    np.testing.assert_allclose(dash.scene.q_star.position, camera_pose(q_star)[:3, 3])
+    import viser.transforms as vtf
+    r = vtf.SO3(np.asarray(dash.scene.q_star.wxyz)).as_matrix()
+    np.testing.assert_allclose(r[:, 2], [0, -1, 0], atol=1e-9)  # theta = -90 deg: looks along -y
+    np.testing.assert_allclose(dash.scene.candidates.points[:, :2], cands[:, :2])
+    assert dash.scene.candidates.colors[0].tolist() == [230, 30, 30]   # best utility
+    assert dash.scene.candidates.colors[1].tolist() == [40, 40, 150]   # worst
+    dash.update(replace(snap, q_star=None, candidates=np.zeros((0, 5)), candidate_utility=np.zeros(0)))
+    assert not dash.scene.q_star.visible and not dash.scene.candidates.visible
+    dash.close()
+
+
+# ------------------------------------------------------------------------------- operator input
+def test_override_dropdown_changes_the_agents_action_and_is_marked(rig):
+    dash, runner, robot = rig
+    snap = cycle(dash, runner)
+    assert snap.action == Action.TRACK and snap.override == "auto"
+    dash.controls.override.value = "ActiveMove"          # what a browser's choice does
+    snap = cycle(dash, runner)
+    assert snap.override == "active_move" and snap.action == Action.ACTIVE_MOVE
+    assert "OVERRIDE: ACTIVE_MOVE" in dash.panels.action.content
+    dash.controls.override.value = "Auto"
+    snap = cycle(dash, runner)
+    assert snap.override == "auto" and snap.action == Action.TRACK
+    assert "OVERRIDE" not in dash.panels.action.content
+    kinds = [(e.kind, e.detail) for e in runner.agent.operator_log]
+    assert ("override", "active_move") in kinds and ("override", "auto") in kinds
+
+
+def test_stop_zeroes_the_command_at_once_and_latches_until_resume(rig):
+    dash, runner, robot = rig
+    dash.controls.hold_teleop(Command(vx=0.2))
+    snap = cycle(dash, runner)
+    assert snap.command.vx > 0
+    n = len(robot.commands)
+    dash.controls.stop_button.value = True               # a click
+    assert len(robot.commands) == n + 1 and robot.commands[-1] == Command.stop()   # before any cycle
+    for _ in range(3):
+        snap = cycle(dash, runner)
+        assert snap.stopped and snap.command.is_base_zero
+    assert "STOPPED" in dash.panels.action.content
+    dash.controls.resume_button.value = True
+    snap = cycle(dash, runner)
+    assert not snap.stopped
+    kinds = [e.kind for e in runner.agent.operator_log]
+    assert "stop" in kinds and "resume" in kinds
+
+
+def test_teleop_hold_drives_and_release_gives_control_back(rig):
+    dash, runner, robot = rig
+    cycle(dash, runner)
+    dash.controls.hold_teleop(Command(wz=0.5))
+    snap = cycle(dash, runner)
+    assert snap.command.wz > 0 and snap.command.vx == 0.0
+    assert dash.controls.teleop_active
+    deadline = time.monotonic() + 2.0
+    while dash.controls.teleop_active and time.monotonic() < deadline:   # no more hold ticks: released
+        time.sleep(0.02)
+    assert not dash.controls.teleop_active
+    cycle(dash, runner)
+    teleop = [e.detail for e in runner.agent.operator_log if e.kind == "teleop"]
+    assert teleop[-1] == "release" and len(teleop) == 2
+
+
+def test_markers_place_drag_delete_reach_the_agent(rig, server):
+    dash, runner, robot = rig
+    cycle(dash, runner)
+    c = dash.controls
+    c.marker_shape.value = "sphere"
+    name = c.place_marker((2.5, 1.0))
+    assert name is not None
+    (occ,) = runner.agent.occluders
+    assert isinstance(occ, SphereOccluder) and occ.center == (2.5, 1.0, 0.6) and occ.radius == pytest.approx(0.3)
+    gizmo, shape = c.markers[name]
+    assert f"/markers/{name}" in server.scene._handle_from_node_name
+    snap = cycle(dash, runner)
+    assert any(o.name == name for o in snap.occluders)       # the tracker uses it
+    gizmo.position = (3.0, -1.0, 0.5)                         # a drag ends here
+    c._on_drag(name)(Event(target=gizmo))
+    assert runner.agent.occluders[0].center == (3.0, -1.0, 0.5)
+    # A click on the floor places a box under the ray.
+    c.marker_shape.value = "box"
+    c._on_scene_click(Event(ray_origin=(1.0, 2.0, 3.0), ray_direction=(0.0, 0.0, -1.0)))
+    boxes = [o for o in runner.agent.occluders if o.name != name]
+    assert len(boxes) == 1 and boxes[0].center == (1.0, 2.0, 0.6) and boxes[0].size == pytest.approx((0.6, 0.6, 0.6))
+    c.delete_marker(name)
+    assert [o.name for o in runner.agent.occluders] == [boxes[0].name]
+    assert f"/markers/{name}" not in server.scene._handle_from_node_name
+    cycle(dash, runner)
+    kinds = [e.kind for e in runner.agent.operator_log]
+    assert kinds.count("add_occluder") == 2 and "move_occluder" in kinds and "remove_occluder" in kinds
+
+
+def test_bad_markers_are_refused_with_a_notification_not_a_crash(rig):
+    dash, runner, robot = rig
+    cycle(dash, runner)
+    client = FakeClient()
+    assert dash.controls.place_marker((9.0, 0.0), client=client) is None           # outside the world
+    assert dash.controls.place_marker((0.1, 0.0), client=client) is None           # on the robot
+    dash.controls._on_scene_click(Event(client=client, ray_direction=(0.0, 1.0, 0.5)))  # at the sky
+    assert len(client.notifications) == 3
+    assert "outside the world" in client.notifications[0][1]
+    assert "overlap the robot" in client.notifications[1][1]
+    assert runner.agent.occluders == ()
+    snap = cycle(dash, runner)                                 # the agent carries on
+    assert snap.t > 0 and np.all(np.isfinite(snap.context_belief))
+
+
+def test_ray_floor_point_is_the_plane_intersection():
+    np.testing.assert_allclose(ray_floor_point((0, 0, 2), (1, 0, -1)), [2, 0, 0])
+    np.testing.assert_allclose(ray_floor_point((1, 1, 3), (0, 0.5, -1.5)), [1, 2, 0])
+    assert ray_floor_point((0, 0, 2), (1, 0, 0)) is None and ray_floor_point((0, 0, 2), (0, 0, 1)) is None
+
+
+# ------------------------------------------------------------------------------ plots, metrics
+def test_time_plots_keep_the_last_minute_and_metrics_follow_known_answer(server):
+    config = TrackerConfig()
+    dash = Dashboard(server, None, config=config, world_map=WORLD, mode="replay", with_truth=True)
+    rng = np.random.default_rng(0)
+
+    class Truth:
+        target_position = TARGET
+        target_visible = True
+
+    # 70 s at 10 Hz: detected except from t = 61.0 to 62.9 (2 s loss), then relocated at 63.0.
+    for k in range(700):
+        t = round(0.1 * k, 1)
+        seen = not (61.0 <= t < 63.0)
+        b = rng.dirichlet(np.ones(4))
+        snap = make_snapshot(t=t, theta=np.array([float(seen), 0, 0, 0]), context_belief=b,
+                             action=Action.TRACK if seen else Action.ACTIVE_MOVE)
+        dash.record(snap, Truth())
+    dash.render(snap, None, Truth(), force=True)
+    x, d_est, d_true = (np.asarray(a) for a in dash.panels.plot_distance.data)
+    assert x[0] == pytest.approx(-60.0) and x[-1] == 0.0 and len(x) == 601
+    cam = camera_pose(RobotConfiguration())[:3, 3]
+    np.testing.assert_allclose(d_true, np.linalg.norm(TARGET - cam))
+    ctx = dash.panels.plot_context.data
+    np.testing.assert_allclose([ctx[1][-1], ctx[4][-1]], [b[0], b[3]])
+    act = np.asarray(dash.panels.plot_action.data[1])
+    assert act[-1] == 0.0 and 2.0 in act
+    text = dash.panels.metrics.content
+    assert "SR 1.00" in text and "ART 2.00 s" in text
+    assert len(dash.records) == 700 and cycle_record(snap, Truth()).truth_visible is True
+    dash.close()
+
+
+def test_runner_listener_renders_newest_cycle_in_the_render_thread(rig):
+    dash, runner, robot = rig
+    dash.attach()
+    for _ in range(3):
+        runner.cycle()
+    deadline = time.monotonic() + 3.0
+    while dash.renders == 0 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert dash.renders >= 1 and len(dash.records) == 3
+    assert "Track" in dash.panels.action.content

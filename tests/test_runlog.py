@@ -1,0 +1,279 @@
+"""Run log: round trip, crash safety (SIGKILL), torn files, and ``activetrack metrics`` on a hand-made log."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hsr_bridge.runlog import RunLogOptions, RunLogWriter, read_run, records_for_metrics
+from tracker.config import TrackerConfig
+from tracker.snapshot import Snapshot
+from tracker.types import Action, BoxOccluder, CameraIntrinsics, Command, Detection, Frame, RobotConfiguration, SphereOccluder
+from webui import cli
+
+INTR = CameraIntrinsics.from_fov(160, 120)
+REPO = Path(__file__).resolve().parents[1]
+
+
+def make_snapshot(k: int, rng: np.random.Generator, *, t: float | None = None, belief=None, detected=True,
+                  action=Action.TRACK, estimate=None, failed=False, n=40) -> Snapshot:
+    return Snapshot(
+        t=0.1 * k if t is None else t,
+        q=RobotConfiguration(*rng.normal(size=5)),
+        particles=rng.normal(size=(n, 3)).astype(np.float32),
+        weights=np.full(n, 1.0 / n),
+        estimate=rng.normal(size=3) if estimate is None else np.asarray(estimate, dtype=float),
+        context_belief=rng.dirichlet(np.ones(4)) if belief is None else np.asarray(belief, dtype=float),
+        theta=np.array([1.0 if detected else 0.0, 0.0, 1.0, 0.0]),
+        action=action,
+        action_status="running",
+        override="auto",
+        q_star=rng.normal(size=5),
+        candidates=np.zeros((3, 5)),
+        candidate_utility=np.array([0.1, 0.7, -0.2]),
+        command=Command(vx=float(rng.normal()), vy=0.0, wz=0.1, pan=0.3, tilt=None),
+        detections=(Detection("target", (1.0, 2.0, 30.0, 40.0), 0.9, (1.0, 2.0, 0.5)), Detection("person", (5.0, 5.0, 9.0, 9.0))),
+        occluders=(SphereOccluder((1.0, 1.0, 0.5), 0.2, "marker1"), BoxOccluder((2.0, 0.0, 0.4), (0.5, 0.5, 0.8), "table")),
+        cycle_latency_s=0.01 * k,
+        stopped=k % 2 == 0,
+        failed=failed,
+        events=(f"event {k}",),
+    )
+
+
+def make_frame(snap: Snapshot) -> Frame:
+    angles = np.linspace(-2.1, 2.1, 7)
+    ranges = np.array([1.0, 2.0, np.inf, 3.0, 0.5, np.nan, 4.0])
+    return Frame(t=snap.t, q=snap.q, intrinsics=INTR, detections=snap.detections,
+                 depth=np.ones((120, 160), np.float32), scan=(angles, ranges))
+
+
+def test_round_trip_of_n_cycles(tmp_path):
+    rng = np.random.default_rng(1)
+    path = tmp_path / "run.mcap"
+    snaps = [make_snapshot(k, rng) for k in range(25)]
+    truths = [{"target_position": rng.normal(size=3), "target_visible": bool(k % 3), "people": [[1.0, 2.0, 0.0]]} for k in range(25)]
+    cfg = TrackerConfig().replace(agent__relocation_distance=0.75)
+    with RunLogWriter(path, config=cfg, metadata={"scenario": "occlusion"}, options=RunLogOptions(max_particles=10)) as w:
+        for s, g in zip(snaps, truths):
+            w.write_cycle(s, make_frame(s), g)
+        w.write_operator_event(1.5, "add_occluder", "marker1 at (1, 1, 0.5)")
+    run = read_run(path, with_particles=True)
+    assert not run.truncated
+    assert run.metadata["scenario"] == "occlusion" and run.config == cfg
+    assert [s.cycle for s in run.snapshots] == list(range(25))
+    for s, r, g, gr in zip(snaps, run.snapshots, truths, run.ground_truth):
+        assert r.t == s.t and np.array_equal(r.q, s.q.as_array())
+        assert np.array_equal(r.estimate, s.estimate) and np.array_equal(r.context_belief, s.context_belief)
+        assert np.array_equal(r.theta, s.theta) and np.array_equal(r.q_star, s.q_star)
+        assert r.believed_context == int(np.argmax(s.context_belief)) and r.target_detected
+        assert r.action == int(s.action) and r.action_status == "running" and r.override == "auto"
+        assert r.command == s.command
+        assert r.detections == s.detections and r.occluders == s.occluders
+        assert r.num_particles == 40 and r.num_candidates == 3 and r.best_utility == 0.7
+        assert r.cycle_latency_s == s.cycle_latency_s and r.stopped == s.stopped and r.events == s.events
+        assert np.array_equal(gr.target_position, g["target_position"]) and gr.target_visible == g["target_visible"]
+        assert gr.data == {"people": [[1.0, 2.0, 0.0]]}
+    # Frames: no images by default; inf and NaN ranges both come back as NaN ("no return").
+    fr = run.frames[4]
+    assert fr.depth_shape == (120, 160) and not fr.has_rgb and fr.intrinsics["width"] == 160
+    assert np.array_equal(fr.scan[0], np.linspace(-2.1, 2.1, 7))
+    np.testing.assert_array_equal(fr.scan[1], [1.0, 2.0, np.nan, 3.0, 0.5, np.nan, 4.0])
+    # Particles: every 4th of 40 (max 10), as float32, with their weights.
+    p = run.particles[7]
+    assert p.cycle == 7 and np.array_equal(p.positions, snaps[7].particles[::4]) and np.allclose(p.weights, 1 / 40)
+    assert [(e.t, e.kind) for e in run.operator_events] == [(1.5, "add_occluder")]
+    recs = records_for_metrics(run)
+    assert recs[5].truth_position == tuple(truths[5]["target_position"]) and recs[5].truth_visible == truths[5]["target_visible"]
+
+
+def test_images_when_asked(tmp_path):
+    rng = np.random.default_rng(2)
+    s = make_snapshot(0, rng)
+    rgb = rng.integers(0, 255, size=(120, 160, 3), dtype=np.uint8)
+    depth = rng.uniform(0.5, 4.0, size=(120, 160)).astype(np.float32)
+    frame = Frame(t=s.t, q=s.q, intrinsics=INTR, depth=depth, rgb=rgb)
+    with RunLogWriter(tmp_path / "img.mcap", include_images=True) as w:
+        w.write_cycle(s, frame)
+    from mcap.reader import make_reader
+    import base64
+
+    with open(tmp_path / "img.mcap", "rb") as f:
+        msgs = {ch.topic: json.loads(m.data) for _, ch, m in make_reader(f).iter_messages()}
+    d = msgs["/activetrack/depth"]
+    assert d["encoding"] == "32FC1" and np.array_equal(np.frombuffer(base64.b64decode(d["data"]), "<f4").reshape(120, 160), depth)
+    c = msgs["/activetrack/rgb"]
+    assert np.array_equal(np.frombuffer(base64.b64decode(c["data"]), np.uint8).reshape(120, 160, 3), rgb)
+    assert msgs["/activetrack/command"]["linear"]["x"] == s.command.vx
+
+
+def test_torn_file_reads_as_a_prefix(tmp_path):
+    rng = np.random.default_rng(3)
+    path = tmp_path / "full.mcap"
+    with RunLogWriter(path) as w:
+        for k in range(60):
+            w.write_cycle(make_snapshot(k, rng), None)
+            if k % 10 == 9:
+                w.flush()  # six chunks
+    data = path.read_bytes()
+    full = read_run(path)
+    assert len(full.snapshots) == 60
+    counts = []
+    for cut in np.linspace(200, len(data) - 1, 9).astype(int):
+        torn = tmp_path / f"torn{cut}.mcap"
+        torn.write_bytes(data[:cut])
+        run = read_run(torn)
+        assert run.truncated
+        n = len(run.snapshots)
+        assert [s.cycle for s in run.snapshots] == list(range(n))
+        assert all(np.array_equal(a.estimate, b.estimate) for a, b in zip(run.snapshots, full.snapshots))
+        counts.append(n)
+    assert counts == sorted(counts) and counts[-1] >= 50
+    with pytest.raises(ValueError, match="not an MCAP"):
+        (tmp_path / "junk.mcap").write_bytes(b"hello world, not mcap at all")
+        read_run(tmp_path / "junk.mcap")
+
+
+CHILD = textwrap.dedent("""
+    import sys, time
+    import numpy as np
+    sys.path.insert(0, {repo!r})
+    from tests.test_runlog import make_snapshot
+    from hsr_bridge.runlog import RunLogWriter
+    rng = np.random.default_rng(0)
+    w = RunLogWriter({path!r})
+    k = 0
+    while True:
+        w.write_cycle(make_snapshot(k, rng, n=200), None)
+        print(k, repr(time.time()), flush=True)
+        k += 1
+        time.sleep(0.02)
+""")
+
+
+def test_sigkill_loses_at_most_the_last_second(tmp_path):
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", CHILD.format(repo=str(REPO), path=str(path))],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    written: list[tuple[int, float]] = []
+    try:
+        # Let it write for about 2.5 s of wall time.
+        start = None
+        while True:
+            line = proc.stdout.readline()
+            if not line:
+                pytest.fail(f"child died: {proc.stderr.read()}")
+            k, wall = line.split()
+            written.append((int(k), float(wall)))
+            start = start or float(wall)
+            if float(wall) - start > 2.5:
+                break
+    finally:
+        kill_time = time.time()
+        os.kill(proc.pid, signal.SIGKILL)
+        rest, _ = proc.communicate(timeout=10)
+    written += [(int(a), float(b)) for a, b in (ln.split() for ln in rest.splitlines() if ln.strip())]
+    assert proc.returncode == -signal.SIGKILL
+    run = read_run(path)
+    assert run.truncated  # no summary: the writer never finished
+    got = [s.cycle for s in run.snapshots]
+    assert got == list(range(len(got)))  # a clean prefix
+    # Every cycle written more than 1 s before the kill survived.
+    old = [k for k, wall in written if wall < kill_time - 1.0]
+    assert old and len(got) > max(old), (len(got), max(old), len(written))
+    assert len(got) >= 0.5 * len(written)
+
+
+def _hand_made_log(path: Path) -> None:
+    """50 cycles at 10 Hz, with two losses (numbers below are worked out in the test)."""
+    rng = np.random.default_rng(5)
+    truth = np.array([2.0, 1.0, 0.8])
+    V, O, D = [0.97, 0.01, 0.01, 0.01], [0.1, 0.8, 0.05, 0.05], [0.1, 0.05, 0.8, 0.05]
+    with RunLogWriter(path, config=TrackerConfig()) as w:
+        for k in range(50):
+            t = 0.1 * k
+            if k < 10:  # tracking, t 0.0-0.9
+                kw = dict(belief=V, detected=True, action=Action.TRACK, estimate=truth + 0.05)
+            elif k < 25:  # lost at t = 1.0; searching
+                kw = dict(belief=D, detected=False, action=Action.SEARCH, estimate=truth + 3.0)
+            elif k < 30:  # t 2.5-2.9: a detection, but the estimate is 1.0 m off the truth
+                kw = dict(belief=D, detected=True, action=Action.SEARCH, estimate=truth + np.array([1.0, 0, 0]))
+            elif k < 40:  # t = 3.0: re-located (0.1 m off) by the Search; Track from the next cycle
+                kw = dict(belief=V, detected=True, action=Action.SEARCH if k == 30 else Action.TRACK,
+                          estimate=truth + np.array([0.1, 0, 0]))
+            else:  # lost at t = 4.0 behind an occluder; declared failed at t = 4.5
+                kw = dict(belief=O, detected=False, action=Action.ACTIVE_MOVE, estimate=truth, failed=k >= 45)
+            w.write_cycle(make_snapshot(k, rng, t=t, **kw), None, {"target_position": truth, "target_visible": k < 40})
+    # Worked answers (relocation distance 0.5 m, the default):
+    #  loss 1: 1.0 -> 3.0 s, re-located during Search: 2.0 s.  loss 2: 4.0 -> 4.5 s, failed (ActiveMove).
+    #  SR = 1/2; SR(search) = 1, SR(active_move) = 0; ART = 2.0 s; FT = 4.5 s.
+    #  TR: believed Visible for cycles 0-9 and 30-39 = 2.0 s of 5.0 s = 0.4; truly visible 4.0/5.0 = 0.8.
+
+
+def test_metrics_command_on_a_hand_made_log(tmp_path, capsys):
+    path = tmp_path / "hand.mcap"
+    _hand_made_log(path)
+    assert cli.main(["metrics", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "SR  success ratio     0.500  (1/2 losses re-located)" in out
+    assert "TR  tracking ratio    0.400  (target truly visible 0.800)" in out
+    assert "ART restoring time    2.00 s" in out
+    assert "FT  failure time      4.5 s" in out
+    assert cli.main(["metrics", str(path), "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["success_ratio"] == 0.5 and m["sr_search"] == 1.0 and m["sr_active_move"] == 0.0
+    assert m["art_s"] == pytest.approx(2.0) and m["failure_time_s"] == pytest.approx(4.5)
+    assert m["tracking_ratio"] == pytest.approx(0.4) and m["true_visible_ratio"] == pytest.approx(0.8)
+    # With a 1.5 m relocation distance the off-by-1.0-m detection at 2.5 s already counts.
+    assert cli.main(["metrics", str(path), "--json", "--relocation-distance", "1.5"]) == 0
+    assert json.loads(capsys.readouterr().out)["art_s"] == pytest.approx(1.5)
+    # A missing file is a clear error, not a traceback.
+    assert cli.main(["metrics", str(tmp_path / "nope.mcap")]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_metrics_from_the_log_equal_the_live_metrics_of_a_simulated_run(tmp_path):
+    """The occlusion scenario for 12 s (the box slides in after 4-6 s), logged through the runner listener; SR/TR/ART/FT recomputed
+    from the file alone equal those computed live from the snapshots and the simulator's truth."""
+    from hsr_bridge.runlog import make_listener, metrics_of_run
+    from hsr_bridge.sim import SimulatedHSR
+    from tracker.agent import TrackerAgent
+    from tracker.metrics import CycleRecord, compute_metrics
+    from tracker.runner import AgentRunner
+
+    cfg = TrackerConfig().replace(particles__num_particles=400, particles__ess_threshold=200.0,
+                                  planner__time_budget_s=0.02, view_selection__num_candidates=64)
+    sim = SimulatedHSR(None, "occlusion", cfg, seed=7)
+    agent = TrackerAgent(cfg, world=sim.world.world_map(), seed=7)
+    runner = AgentRunner(sim, agent)
+    live: list[CycleRecord] = []
+
+    def record(snap, frame):
+        gt = sim.ground_truth()
+        live.append(CycleRecord(t=snap.t, believed_context=int(np.argmax(snap.context_belief)),
+                                action=None if snap.action is None else int(snap.action),
+                                target_detected=bool(snap.theta[0] > 0.5), estimate=tuple(map(float, snap.estimate)),
+                                failed=snap.failed, truth_position=tuple(map(float, gt.target_position)),
+                                truth_visible=bool(gt.target_visible)))
+
+    path = tmp_path / "sim.mcap"
+    with RunLogWriter(path, config=cfg) as w:
+        runner.add_listener(make_listener(w, agent=agent, ground_truth=sim.ground_truth))
+        runner.add_listener(record)
+        agent.set_override("auto")  # an operator input, to be logged
+        runner.run(until_t=12.0)
+    run = read_run(path)
+    assert len(run.snapshots) == len(live) >= 110
+    assert [e.kind for e in run.operator_events] == ["override"]
+    assert records_for_metrics(run) == live
+    assert metrics_of_run(run) == compute_metrics(live, relocation_distance=cfg.agent.relocation_distance)

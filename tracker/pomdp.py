@@ -1,0 +1,224 @@
+"""The discrete POMDP model interface shared by the online solvers, and a particle belief.
+
+A model is *determinised* (Ye et al., JAIR 2017, section 3; paper section 3.3.3, the simulative
+model g(s, a, phi) -> (s', z)): given a batch of states, one uniform random number per row and an
+action, :meth:`POMDPModel.step` returns the same next states, rewards and observations every time.
+Everything is vectorised over a leading batch axis (scenarios, particles); there is no per-state
+Python call on a solver's hot path.
+
+A model may also offer ``default_policy_value(states, groups, num_groups) -> (B,)``, the exact
+return of its default policy computed without stepping (RockSample does); the solvers then use it
+instead of a rollout.
+
+The lower bound of a node is the value of a *belief-based* default policy: the model maps a group
+of scenarios (the particles of one node) to one action for the whole group, so the rollout is a
+policy the agent could execute and its value is a valid lower bound (:func:`rollout_values`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = [
+    "POMDPModel",
+    "ParticleBelief",
+    "BeliefDepletedError",
+    "rollout_values",
+    "categorical_from_uniform",
+    "group_mode",
+]
+
+
+@runtime_checkable
+class POMDPModel(Protocol):
+    """A discrete-action, discrete-observation POMDP with a batched deterministic simulator.
+
+    Attributes:
+        num_actions: |A|; actions are ints 0..num_actions-1.
+        discount: gamma in [0, 1).
+    """
+
+    num_actions: int
+    discount: float
+
+    def step(self, states: np.ndarray, random_numbers: np.ndarray, action: int | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """g(s, a, phi): states (B, ...), random_numbers (B,) uniform in [0, 1), action an int or (B,) ints.
+
+        Returns (next_states (B, ...), rewards (B,) float64, observations (B,) int64); a pure function.
+        Terminal states step to themselves with reward 0.
+        """
+        ...
+
+    def observation_probability(self, observations: np.ndarray, states: np.ndarray, action: int | np.ndarray) -> np.ndarray:
+        """Z(s', a, o) = p(o | s', a) for each row: observations (B,), next states (B, ...) -> (B,)."""
+        ...
+
+    def sample_initial(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n states drawn from the initial belief b0."""
+        ...
+
+    def upper_bound(self, states: np.ndarray) -> np.ndarray:
+        """U0(s): an upper bound on the optimal value from each state (B,)."""
+        ...
+
+    def default_policy(self, states: np.ndarray, groups: np.ndarray, num_groups: int) -> np.ndarray:
+        """One action per group of rows (num_groups,) that depends only on the group's states as a set.
+
+        Rows of a group are the scenarios of one belief node, so the rollout it drives is a policy
+        over beliefs and its value lower-bounds the optimum (DESPOT's L0).
+        """
+        ...
+
+
+class BeliefDepletedError(RuntimeError):
+    """No particle of a belief is consistent with an observation."""
+
+
+def categorical_from_uniform(cumulative: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Draw one category per row from cumulative probabilities with a given uniform number.
+
+    Args:
+        cumulative: (B, n) nondecreasing rows ending at 1.
+        u: (B,) uniform numbers in [0, 1).
+
+    Returns:
+        (index (B,) int64, residual (B,)): the category and the rescaled remainder of ``u`` inside it,
+        itself uniform in [0, 1) and independent of the index, so one random number can drive
+        several draws (the trick of the reference DESPOT models).
+    """
+    n = cumulative.shape[1]
+    idx = np.minimum((u[:, None] >= cumulative).sum(axis=1), n - 1)
+    hi = np.take_along_axis(cumulative, idx[:, None], axis=1)[:, 0]
+    lo = np.where(idx > 0, np.take_along_axis(cumulative, np.maximum(idx - 1, 0)[:, None], axis=1)[:, 0], 0.0)
+    width = hi - lo
+    residual = np.where(width > 0, (u - lo) / np.where(width > 0, width, 1.0), 0.0)
+    return idx.astype(np.int64), np.clip(residual, 0.0, np.nextafter(1.0, 0.0))
+
+
+def group_mode(values: np.ndarray, groups: np.ndarray, num_groups: int, num_values: int, *, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Most frequent value per group, vectorised: returns (mode (G,), count of the mode (G,)).
+
+    ``mask`` drops rows (e.g. terminal states); a group with no row gets mode 0 and count 0.
+    """
+    keep = np.ones(values.shape[0], bool) if mask is None else mask
+    counts = np.bincount(groups[keep] * num_values + values[keep], minlength=num_groups * num_values).reshape(num_groups, num_values)
+    mode = counts.argmax(axis=1)
+    return mode, counts[np.arange(num_groups), mode]
+
+
+def rollout_values(
+    model: POMDPModel,
+    states: np.ndarray,
+    groups: np.ndarray,
+    num_groups: int,
+    random_streams: np.ndarray,
+    *,
+    tail: bool = False,
+) -> np.ndarray:
+    """Discounted return of the model's default policy from each row, rolled out in one batch.
+
+    Rows whose state is terminal (``model.is_terminal``, when the model has it) are dropped from
+    the batch as soon as they end. With ``tail=True`` the rollout stops after the streams' T steps
+    and adds gamma^T ``model.tail_value(s_T)``, the exact value of a blind policy the model
+    follows from there (so the sum stays the value of one executable policy, a valid lower bound).
+
+    Args:
+        model: the POMDP.
+        states: (M, ...) start states (depth Delta of their node).
+        groups: (M,) group (node) of each row; the policy picks one action per group.
+        num_groups: number of groups.
+        random_streams: (M, T) the scenarios' random numbers for depths Delta..Delta+T-1.
+
+    Returns:
+        (M,) sum_t gamma^t r_t, discounted from the start depth (DESPOT's per-scenario L0).
+    """
+    m, horizon = random_streams.shape
+    values = np.zeros(m)
+    scale = 1.0
+    rows = np.arange(m)
+    s, g = states, groups
+    has_terminal = hasattr(model, "is_terminal")
+    for t in range(horizon):
+        actions = np.asarray(model.default_policy(s, g, num_groups), dtype=np.int64)[g]
+        s, r, _ = model.step(s, random_streams[rows, t], actions)
+        values[rows] += scale * r
+        scale *= model.discount
+        if has_terminal:
+            live = ~model.is_terminal(s)
+            if not live.all():
+                rows, s, g = rows[live], s[live], g[live]
+                if len(rows) == 0:
+                    return values
+    if tail:
+        values[rows] += scale * np.asarray(model.tail_value(s), dtype=np.float64)
+    return values
+
+
+@dataclass
+class ParticleBelief:
+    """An unweighted-on-entry, weighted particle belief over a discrete model's states.
+
+    Attributes:
+        states: (N, ...) particles.
+        weights: (N,) normalised weights.
+    """
+
+    states: np.ndarray
+    weights: np.ndarray
+
+    @classmethod
+    def from_model(cls, model: POMDPModel, n: int, rng: np.random.Generator) -> "ParticleBelief":
+        """N particles from the model's initial belief, equal weights."""
+        states = model.sample_initial(n, rng)
+        return cls(states=states, weights=np.full(len(states), 1.0 / len(states)))
+
+    def __post_init__(self) -> None:
+        self.weights = np.asarray(self.weights, dtype=np.float64)
+        if self.weights.shape != (len(self.states),):
+            raise ValueError(f"particle belief: weights shape {self.weights.shape} does not match {len(self.states)} particles")
+        total = self.weights.sum()
+        if not np.isfinite(total) or total <= 0 or np.any(self.weights < 0):
+            raise ValueError("particle belief: weights must be nonnegative, finite and not all zero")
+        self.weights = self.weights / total
+
+    @property
+    def ess(self) -> float:
+        """Effective sample size 1 / sum(w^2)."""
+        return float(1.0 / np.sum(self.weights**2))
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n states drawn with replacement by weight."""
+        idx = rng.choice(len(self.weights), size=n, p=self.weights)
+        return self.states[idx]
+
+    def update(self, model: POMDPModel, action: int, observation: int, rng: np.random.Generator, *, max_retries: int = 20) -> "ParticleBelief":
+        """b'(s') proportional to Z(s', a, o) sum_s T(s, a, s') b(s) (eq. 22-23), by simulation.
+
+        Each particle is stepped with a fresh random number and weighted by p(o | s', a). When no
+        particle survives (a rare observation), the belief is resampled and stepped again, up to
+        ``max_retries`` times, before :class:`BeliefDepletedError` is raised.
+        """
+        n = len(self.weights)
+        src = self.states
+        w = self.weights
+        for _ in range(max_retries + 1):
+            nxt, _, _ = model.step(src, rng.random(n), action)
+            like = model.observation_probability(np.full(n, observation, dtype=np.int64), nxt, action)
+            new_w = w * like
+            if new_w.sum() > 0:
+                belief = ParticleBelief(states=nxt, weights=new_w)
+                if belief.ess < 0.5 * n:
+                    idx = _systematic(belief.weights, n, rng)
+                    belief = ParticleBelief(states=belief.states[idx], weights=np.full(n, 1.0 / n))
+                return belief
+            src = self.sample(n, rng)
+            w = np.full(n, 1.0 / n)
+        raise BeliefDepletedError(f"no particle is consistent with observation {observation} after action {action}")
+
+
+def _systematic(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    positions = (rng.random() + np.arange(n)) / n
+    return np.minimum(np.searchsorted(np.cumsum(weights), positions), len(weights) - 1)

@@ -1,0 +1,475 @@
+"""The safety layer between the executors and the robot, and the watchdog that stops a stalled loop.
+
+Every command the agent sends passes :meth:`SafetyLayer.filter`, which applies, in order:
+
+1. **non-finite values**: a NaN or infinite base velocity zeroes the whole base twist, a non-finite
+   head goal is dropped (the head stays where it is); each with a reason;
+2. **joint limits** on the head goals: the pan goal is taken as the equivalent angle (mod 2 pi)
+   inside ``[pan_min, pan_max]`` nearest the current pan, else clipped to the nearer limit; the
+   tilt goal is clipped to ``[tilt_min, tilt_max]``;
+3. **velocity limits** on the base: the planar speed |(vx, vy)| is scaled down to
+   ``base_linear_velocity`` (direction kept, the omni base has no preferred axis) and the yaw rate
+   clipped to ``base_angular_velocity``;
+4. **acceleration limits** on the base against the previous command sent: the change of (vx, vy)
+   is limited to ``base_linear_acceleration * dt`` in norm and that of wz to
+   ``base_angular_acceleration * dt``. Stopping is never delayed: a command whose linear (or
+   angular) part is exactly zero passes that part at once;
+5. **obstacle refusal** (when a laser scan is given): the part of (vx, vy) pointing towards any
+   laser return nearer than ``agent.obstacle_stop_distance`` is removed, i.e. the velocity is
+   projected onto the closest velocity that approaches none of them;
+6. **stops**: while the latched operator stop is set (:meth:`SafetyLayer.stop`) or the attached
+   :class:`Watchdog` is tripped, the base is zeroed (and, with ``hold_head_when_stopped``, the head
+   goals dropped).
+
+The :class:`Watchdog` runs in its own thread and calls ``send_stop`` when the agent cycle stalls or
+an input goes stale, so a zero command reaches the robot even if the agent loop itself hangs.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable, Literal, Sequence
+
+import numpy as np
+
+from .config import RobotLimits, TrackerConfig
+from .types import Command, InvalidInputError
+
+__all__ = ["SafetyOptions", "clamp_command", "refuse_obstacle_motion", "SafetyLayer", "Watchdog", "InputKind"]
+
+InputKind = Literal["odometry", "camera"]
+
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class SafetyOptions:
+    """Parameters of the safety layer and watchdog that are not (yet) in :mod:`tracker.config`."""
+
+    hold_head_when_stopped: bool = True
+    """While stopped, drop head goals too, so that the whole robot stays still."""
+    watchdog_period_s: float = 0.01
+    """How often the watchdog thread checks its clocks (s); bounds its reaction delay."""
+    watchdog_repeat_s: float = 0.1
+    """While a watchdog condition holds, ``send_stop`` is repeated at this interval (s), since the
+    HSR's base controller expects commands at >= 10 Hz and a best-effort message may be lost."""
+
+
+# ----------------------------------------------------------------------------- clamping
+def _pan_within_limits(pan: float, current: float | None, lo: float, hi: float) -> float:
+    """The angle equivalent to ``pan`` (mod 2 pi) inside [lo, hi] nearest ``current``; else the nearer limit."""
+    ref = pan if current is None or not math.isfinite(current) else current
+    # Equivalents pan + 2 pi k that fall inside [lo, hi].
+    k_lo = math.ceil((lo - pan) / _TWO_PI)
+    k_hi = math.floor((hi - pan) / _TWO_PI)
+    if k_lo <= k_hi:
+        options = [pan + _TWO_PI * k for k in range(k_lo, k_hi + 1)]
+        return min(options, key=lambda a: (abs(a - ref), abs(a - pan)))
+    # No equivalent inside: the limit nearest in angle.
+    d_lo = abs((pan - lo + math.pi) % _TWO_PI - math.pi)
+    d_hi = abs((pan - hi + math.pi) % _TWO_PI - math.pi)
+    return lo if d_lo <= d_hi else hi
+
+
+def clamp_command(
+    command: Command,
+    q: Sequence[float] | np.ndarray,
+    previous: Command,
+    dt: float,
+    limits: RobotLimits,
+    *,
+    reasons: list[str] | None = None,
+) -> Command:
+    """Clamp one command to the robot's joint, velocity and acceleration limits.
+
+    Args:
+        command: what the executor wants to send.
+        q: (5,) current configuration (x, y, theta, pan, tilt); its pan picks among equivalent pan goals.
+            Non-finite entries are ignored (the goal is then clipped without unwrapping).
+        previous: the command sent last cycle (after clamping): the reference of the acceleration limit.
+        dt: seconds since ``previous`` was sent (>= 0; 0 allows no change except stopping).
+        limits: the robot's limits.
+        reasons: if given, a short note is appended for every change made.
+
+    Returns:
+        The clamped command (a new object; ``command`` is not modified).
+
+    Raises:
+        InvalidInputError: ``dt`` is negative or not finite, or ``q`` does not have 5 values.
+    """
+    notes: list[str] = [] if reasons is None else reasons
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt >= 0.0):
+        raise InvalidInputError(f"clamp_command: dt must be a finite number >= 0, got {dt!r}")
+    qa = np.asarray(q, dtype=np.float64).reshape(-1)
+    if qa.shape != (5,):
+        raise InvalidInputError(f"clamp_command: q must have 5 values (x, y, theta, pan, tilt), got shape {qa.shape}")
+
+    # 1. non-finite values.
+    vx, vy, wz = (_as_float(command.vx), _as_float(command.vy), _as_float(command.wz))
+    if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
+        notes.append(f"safety: non-finite base velocity ({command.vx!r}, {command.vy!r}, {command.wz!r}) replaced by zero")
+        vx = vy = wz = 0.0
+    pan, tilt = command.pan, command.tilt
+    if pan is not None and not math.isfinite(_as_float(pan)):
+        notes.append(f"safety: non-finite pan goal {pan!r} dropped")
+        pan = None
+    if tilt is not None and not math.isfinite(_as_float(tilt)):
+        notes.append(f"safety: non-finite tilt goal {tilt!r} dropped")
+        tilt = None
+
+    # 2. joint limits of the head.
+    if pan is not None:
+        p = _pan_within_limits(float(pan), float(qa[3]), limits.pan_min, limits.pan_max)
+        if abs(p - float(pan)) > 1e-12 and not _same_angle(p, float(pan)):
+            notes.append(f"safety: pan goal {float(pan):.3f} clipped to {p:.3f} rad")
+        pan = p
+    if tilt is not None:
+        t_ = float(np.clip(float(tilt), limits.tilt_min, limits.tilt_max))
+        if t_ != float(tilt):
+            notes.append(f"safety: tilt goal {float(tilt):.3f} clipped to {t_:.3f} rad")
+        tilt = t_
+
+    # 3. velocity limits of the base.
+    speed = math.hypot(vx, vy)
+    if speed > limits.base_linear_velocity:
+        s = limits.base_linear_velocity / speed
+        notes.append(f"safety: base speed {speed:.3f} limited to {limits.base_linear_velocity:.3f} m/s")
+        vx, vy = vx * s, vy * s
+    if abs(wz) > limits.base_angular_velocity:
+        notes.append(f"safety: yaw rate {wz:.3f} limited to {limits.base_angular_velocity:.3f} rad/s")
+        wz = math.copysign(limits.base_angular_velocity, wz)
+
+    # 4. acceleration limits against the previous command; a full stop is never delayed.
+    pvx, pvy, pwz = (_finite_or_zero(previous.vx), _finite_or_zero(previous.vy), _finite_or_zero(previous.wz))
+    if not (vx == 0.0 and vy == 0.0):
+        dvx, dvy = vx - pvx, vy - pvy
+        dv = math.hypot(dvx, dvy)
+        max_dv = limits.base_linear_acceleration * dt
+        if dv > max_dv:
+            s = max_dv / dv
+            vx, vy = pvx + dvx * s, pvy + dvy * s
+            notes.append(f"safety: base acceleration {dv / dt if dt > 0 else math.inf:.2f} limited to "
+                         f"{limits.base_linear_acceleration:.2f} m/s^2")
+    if wz != 0.0:
+        dw = wz - pwz
+        max_dw = limits.base_angular_acceleration * dt
+        if abs(dw) > max_dw:
+            wz = pwz + math.copysign(max_dw, dw)
+            notes.append(f"safety: yaw acceleration {abs(dw) / dt if dt > 0 else math.inf:.2f} limited to "
+                         f"{limits.base_angular_acceleration:.2f} rad/s^2")
+    return Command(vx=float(vx), vy=float(vy), wz=float(wz), pan=pan, tilt=tilt)
+
+
+def _as_float(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _finite_or_zero(v) -> float:
+    f = _as_float(v)
+    return f if math.isfinite(f) else 0.0
+
+
+def _same_angle(a: float, b: float) -> bool:
+    return abs((a - b + math.pi) % _TWO_PI - math.pi) < 1e-9
+
+
+def refuse_obstacle_motion(
+    velocity: Sequence[float] | np.ndarray,
+    angles: np.ndarray,
+    ranges: np.ndarray,
+    stop_distance: float,
+) -> np.ndarray:
+    """Remove from a planar base velocity every component towards laser returns nearer than ``stop_distance``.
+
+    Each near return i (finite range in (0, stop_distance)) gives a unit direction u_i in the base
+    frame; the result is the velocity v' closest to v with v'.u_i <= 0 for every i (motion towards
+    no near obstacle; motion away from or past them is kept). For one obstacle that is
+    v - max(v.u, 0) u. In 2D the feasible set is a cone, so v' is v itself, v projected onto one
+    constraint's boundary line, or zero.
+
+    Args:
+        velocity: (2,) (vx, vy) in the base frame.
+        angles: (N,) beam angles (rad) in the base frame, 0 forward, counter-clockwise positive.
+        ranges: (N,) ranges (m); NaN, inf and non-positive values are no return.
+        stop_distance: returns nearer than this (m, from the base origin) block motion towards them.
+
+    Returns:
+        (2,) the permitted velocity.
+    """
+    v = np.asarray(velocity, dtype=np.float64).reshape(2)
+    a = np.asarray(angles, dtype=np.float64).reshape(-1)
+    r = np.asarray(ranges, dtype=np.float64).reshape(-1)
+    if a.shape != r.shape:
+        raise InvalidInputError(f"laser scan: {a.size} angles but {r.size} ranges")
+    near = np.isfinite(r) & np.isfinite(a) & (r > 0.0) & (r < stop_distance)
+    if not np.any(near) or not np.any(v):
+        return v
+    u = np.stack([np.cos(a[near]), np.sin(a[near])], axis=1)  # (K, 2)
+    tol = 1e-12
+    if np.all(u @ v <= tol):
+        return v
+    # Candidates: v projected on each boundary line u_i . x = 0, and the origin.
+    cand = v[None, :] - (u @ v)[:, None] * u  # (K, 2)
+    cand = np.concatenate([cand, np.zeros((1, 2))], axis=0)
+    feasible = np.all(cand @ u.T <= 1e-9, axis=1)
+    cand = cand[feasible]
+    best = cand[np.argmin(np.sum((cand - v) ** 2, axis=1))]
+    return best
+
+
+# ---------------------------------------------------------------------------- the layer
+class SafetyLayer:
+    """Clamps every command, holds a latched stop, refuses motion into near obstacles.
+
+    Thread-safe: :meth:`stop` and :meth:`resume` may be called from any thread (the dashboard's).
+
+    Args:
+        config: the tracker configuration (``limits``, ``agent.obstacle_stop_distance``,
+            ``agent.input_stale_s``, ``camera.perception_rate``).
+        options: parameters not in the config.
+        send_stop: optional callable that sends a zero command to the robot at once; :meth:`stop`
+            calls it so that the operator's Stop does not wait for the next cycle.
+        watchdog: an optional :class:`Watchdog`; while it is tripped, :meth:`filter` zeroes the base.
+    """
+
+    def __init__(
+        self,
+        config: TrackerConfig,
+        *,
+        options: SafetyOptions | None = None,
+        send_stop: Callable[[], None] | None = None,
+        watchdog: "Watchdog | None" = None,
+    ) -> None:
+        self.config = config
+        self.options = options or SafetyOptions()
+        self.send_stop = send_stop
+        self.watchdog = watchdog
+        self._lock = threading.Lock()
+        self._stop_reason: str | None = None
+        self._previous = Command()
+        self._last_t: float | None = None
+
+    # -- latched stop
+    @property
+    def stopped(self) -> bool:
+        """True while the latched stop holds (or the attached watchdog is tripped)."""
+        return self._stop_reason is not None or (self.watchdog is not None and self.watchdog.tripped)
+
+    @property
+    def stop_reason(self) -> str | None:
+        """Why the latched stop was set, or None."""
+        return self._stop_reason
+
+    def stop(self, reason: str = "operator stop") -> None:
+        """Latch a stop: the base stays zeroed until :meth:`resume`. Sends a zero command at once if it can."""
+        with self._lock:
+            self._stop_reason = str(reason) or "stop"
+            self._previous = Command()
+        if self.send_stop is not None:
+            self.send_stop()
+
+    def resume(self) -> None:
+        """Release the latched stop (an operator's decision); the base restarts from rest."""
+        with self._lock:
+            self._stop_reason = None
+            self._previous = Command()
+
+    def reset(self) -> None:
+        """Forget the previous command and time (a new episode); a latched stop is kept."""
+        with self._lock:
+            self._previous = Command()
+            self._last_t = None
+
+    # -- the filter
+    def _dt(self, t: float, reasons: list[str]) -> tuple[float, bool]:
+        """Seconds since the last command, and whether the previous command no longer applies."""
+        nominal = 1.0 / self.config.camera.perception_rate
+        if self._last_t is None:
+            return nominal, True
+        if not math.isfinite(t):
+            reasons.append(f"safety: command time {t!r} is not finite; assuming the nominal cycle")
+            return nominal, False
+        dt = t - self._last_t
+        if dt <= 0.0:
+            # Time went back (a reset or a replay) or stood still: restart from rest.
+            return nominal, True
+        if dt > self.config.agent.input_stale_s:
+            # The robot has stopped by itself (and the watchdog has stopped it): restart from rest.
+            return nominal, True
+        return dt, False
+
+    def filter(
+        self,
+        command: Command,
+        *,
+        t: float,
+        q: Sequence[float] | np.ndarray,
+        scan: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> tuple[Command, list[str]]:
+        """Make ``command`` safe to send at time ``t`` from configuration ``q``.
+
+        Never raises: a command that cannot be made safe (bad ``q``, malformed scan) becomes a stop,
+        with the reason.
+
+        Returns:
+            (the command to send, notes on every change made).
+        """
+        reasons: list[str] = []
+        t_f = _as_float(t)
+        with self._lock:
+            dt, from_rest = self._dt(t_f, reasons)
+            previous = Command() if from_rest else self._previous
+            try:
+                out = clamp_command(command, q, previous, dt, self.config.limits, reasons=reasons)
+            except (InvalidInputError, TypeError, ValueError) as err:
+                reasons.append(f"safety: command refused ({err}); stopping the base")
+                out = Command()
+            if scan is not None and not (out.vx == 0.0 and out.vy == 0.0):
+                try:
+                    angles, ranges = scan
+                    v = refuse_obstacle_motion((out.vx, out.vy), angles, ranges, self.config.agent.obstacle_stop_distance)
+                except (InvalidInputError, TypeError, ValueError) as err:
+                    reasons.append(f"safety: laser scan unusable ({err}); stopping the base")
+                    v = np.zeros(2)
+                if v[0] != out.vx or v[1] != out.vy:
+                    reasons.append(f"safety: obstacle within {self.config.agent.obstacle_stop_distance:.2f} m; "
+                                   f"base velocity ({out.vx:.3f}, {out.vy:.3f}) reduced to ({v[0]:.3f}, {v[1]:.3f})")
+                    out = Command(vx=float(v[0]), vy=float(v[1]), wz=out.wz, pan=out.pan, tilt=out.tilt)
+            hold = self._stop_reason
+            if hold is None and self.watchdog is not None and self.watchdog.tripped:
+                hold = f"watchdog: {self.watchdog.reason}"
+            if hold is not None:
+                if not out.is_base_zero or (self.options.hold_head_when_stopped and (out.pan is not None or out.tilt is not None)):
+                    reasons.append(f"safety: stopped ({hold})")
+                out = Command(pan=None if self.options.hold_head_when_stopped else out.pan,
+                              tilt=None if self.options.hold_head_when_stopped else out.tilt)
+            self._previous = out
+            if math.isfinite(t_f):
+                self._last_t = t_f
+        return out, reasons
+
+
+# ------------------------------------------------------------------------- the watchdog
+class Watchdog:
+    """Calls ``send_stop`` when the agent cycle stalls or an input goes stale.
+
+    Conditions (checked every ``options.watchdog_period_s`` in a daemon thread):
+
+    * the agent cycle stalled: more than ``config.agent.cycle_stall_s`` since the last
+      :meth:`cycle_done` (or since construction);
+    * an input is stale: more than ``config.agent.input_stale_s`` since the last
+      :meth:`input_seen` of a kind ("odometry", "camera"); a kind is watched from its first report.
+
+    ``send_stop`` is called when a condition starts and repeated every ``options.watchdog_repeat_s``
+    while it holds. The watchdog does not latch: it clears as soon as cycles and inputs resume
+    (an operator's Stop is the latched one, :meth:`SafetyLayer.stop`).
+
+    Args:
+        config: the tracker configuration (``agent.cycle_stall_s``, ``agent.input_stale_s``).
+        send_stop: sends a zero command to the robot; called from the watchdog thread, so it must be
+            thread-safe. Exceptions from it are counted in :attr:`errors` and do not kill the thread.
+        options: check period and repeat interval.
+        clock: monotonic clock (seconds); injectable for tests.
+    """
+
+    def __init__(
+        self,
+        config: TrackerConfig,
+        send_stop: Callable[[], None],
+        *,
+        options: SafetyOptions | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.cycle_stall_s = config.agent.cycle_stall_s
+        self.input_stale_s = config.agent.input_stale_s
+        self.options = options or SafetyOptions()
+        self.send_stop = send_stop
+        self._clock = clock
+        self._lock = threading.Lock()
+        now = clock()
+        self._last_cycle = now
+        self._last_input: dict[str, float] = {}
+        self._reason: str | None = None
+        self._last_sent = -math.inf
+        self.stops_sent = 0
+        """How many times ``send_stop`` has been called."""
+        self.errors = 0
+        """How many calls of ``send_stop`` raised."""
+        self.trips: list[tuple[float, str]] = []
+        """(clock time, reason) of every time a condition started."""
+        self._closed = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="activetrack-watchdog", daemon=True)
+        self._thread.start()
+
+    # -- inputs from the loop
+    def cycle_done(self) -> None:
+        """The agent finished a cycle."""
+        with self._lock:
+            self._last_cycle = self._clock()
+
+    def input_seen(self, kind: InputKind | str) -> None:
+        """An input of ``kind`` ("odometry", "camera") arrived."""
+        with self._lock:
+            self._last_input[str(kind)] = self._clock()
+
+    # -- state
+    @property
+    def tripped(self) -> bool:
+        """A condition holds now (the base must stay stopped)."""
+        return self._reason is not None
+
+    @property
+    def reason(self) -> str | None:
+        """What tripped the watchdog, or None."""
+        return self._reason
+
+    def check(self) -> str | None:
+        """Evaluate the conditions now; returns the reason if one holds (also done by the thread)."""
+        now = self._clock()
+        with self._lock:
+            reason = None
+            stall = now - self._last_cycle
+            if stall > self.cycle_stall_s:
+                reason = f"agent cycle stalled ({stall:.2f} s > {self.cycle_stall_s:.2f} s)"
+            else:
+                for kind, seen in self._last_input.items():
+                    age = now - seen
+                    if age > self.input_stale_s:
+                        reason = f"{kind} stale ({age:.2f} s > {self.input_stale_s:.2f} s)"
+                        break
+            started = reason is not None and self._reason is None
+            self._reason = reason
+            if started:
+                self.trips.append((now, reason))
+            send = reason is not None and (started or now - self._last_sent >= self.options.watchdog_repeat_s)
+            if send:
+                self._last_sent = now
+        if send:
+            self.stops_sent += 1
+            try:
+                self.send_stop()
+            except Exception:  # the watchdog must survive a failing robot link
+                self.errors += 1
+        return reason
+
+    def _run(self) -> None:
+        while not self._closed.wait(self.options.watchdog_period_s):
+            self.check()
+
+    def close(self) -> None:
+        """Stop the thread (idempotent)."""
+        self._closed.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=1.0)
+
+    def __enter__(self) -> "Watchdog":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

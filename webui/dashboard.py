@@ -1,0 +1,274 @@
+"""The live dashboard: a viser scene, belief panels and operator controls bound to an AgentRunner.
+
+One :class:`Dashboard` per process. It builds every node and GUI element once on the server-level
+API (so every connected browser sees the same state and an action from one appears in all), then
+follows the agent: the runner calls :meth:`Dashboard.on_cycle` after each cycle (cheap: it records
+the cycle and wakes the render thread), and the render thread applies the newest cycle to the
+handles at most ``max_update_hz`` times a second, so a slow browser link or a fast simulator never
+slows the agent. Tests and benchmarks call :meth:`Dashboard.update` to render synchronously.
+
+Ground truth (demo mode) comes from ``truth_fn`` called in the runner thread right after the cycle,
+so it matches the snapshot it is drawn with.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Literal, Sequence
+
+import numpy as np
+
+from tracker.config import TrackerConfig
+from tracker.metrics import CycleRecord, compute_metrics
+from tracker.snapshot import Snapshot
+from tracker.types import Frame, WorldMap
+
+from ._controls import ControlOptions, ControlsView, SimulationControl
+from ._panels import PanelOptions, PanelsView, metrics_markdown
+from ._scene import SceneOptions, SceneView
+
+__all__ = ["Dashboard", "DashboardOptions", "DashboardMode", "cycle_record"]
+
+log = logging.getLogger(__name__)
+
+DashboardMode = Literal["demo", "ros", "replay"]
+
+
+@dataclass(frozen=True)
+class DashboardOptions:
+    """Display options of the dashboard (none of them changes what the tracker does)."""
+
+    max_update_hz: float = 20.0
+    """The render thread applies at most this many cycles a second to the browser (newest wins)."""
+    shadows: bool = False
+    """Shadow maps in the browser (costly with software WebGL; off by default)."""
+    scene: SceneOptions = field(default_factory=SceneOptions)
+    panels: PanelOptions = field(default_factory=PanelOptions)
+    controls: ControlOptions = field(default_factory=ControlOptions)
+
+
+def cycle_record(snapshot: Snapshot, truth: Any = None) -> CycleRecord:
+    """The metrics' view of one cycle (same fields as the evaluation harness fills)."""
+    tp = None if truth is None else getattr(truth, "target_position", None)
+    tv = None if truth is None else getattr(truth, "target_visible", None)
+    return CycleRecord(
+        t=float(snapshot.t),
+        believed_context=int(np.argmax(snapshot.context_belief)),
+        action=None if snapshot.action is None else int(snapshot.action),
+        target_detected=bool(np.asarray(snapshot.theta).ravel()[0] > 0.5) if np.size(snapshot.theta) else False,
+        estimate=tuple(map(float, snapshot.estimate)),
+        failed=bool(snapshot.failed),
+        truth_position=None if tp is None else tuple(map(float, tp)),
+        truth_visible=None if tv is None else bool(tv),
+    )
+
+
+class Dashboard:
+    """Scene + panels + controls for one run.
+
+    Args:
+        server: a ``viser.ViserServer``.
+        runner: the :class:`tracker.runner.AgentRunner` to show and steer; None in replay mode
+            (no operator controls).
+        config: the tracker configuration (FOV, head chain, relocation distance for metrics).
+        world_map: what the tracker knows of the world (drawn when ``meshes`` is None).
+        meshes: the simulator's ``world.meshes()``.
+        mode: ``"demo"`` (simulator: ground truth, run controls), ``"ros"``, or ``"replay"``.
+        sim: run controls (pause/step/speed/reset/world switch) in demo mode.
+        truth_fn: returns the current ground truth (demo) or None.
+        with_truth: show ground truth (true target, people, true distance); default: demo mode or a truth_fn.
+        title: page title.
+    """
+
+    def __init__(self, server: Any, runner: Any | None, *, config: TrackerConfig,
+                 world_map: WorldMap | None = None, meshes: Sequence[tuple[str, Any, tuple[int, int, int]]] | None = None,
+                 mode: DashboardMode = "demo", sim: SimulationControl | None = None,
+                 truth_fn: Callable[[], Any] | None = None, with_truth: bool | None = None,
+                 title: str = "activetrack",
+                 options: DashboardOptions = DashboardOptions()) -> None:
+        self.server = server
+        self.runner = runner
+        self.config = config
+        self.mode: DashboardMode = mode
+        self.options = options
+        self._truth_fn = truth_fn
+        self._lock = threading.Lock()
+        self._render_lock = threading.Lock()
+        self._pending: tuple[Snapshot, Frame | None, Any] | None = None
+        self._wake = threading.Event()
+        self._closed = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.records: list[CycleRecord] = []
+        self.renders = 0
+        self.last_render_s = 0.0
+        self._metrics_text: str | None = None
+        self._truth_known = (truth_fn is not None or mode == "demo") if with_truth is None else bool(with_truth)
+        try:
+            server.gui.configure_theme(titlebar_content=None, control_width="large", dark_mode=False)
+        except Exception:  # noqa: BLE001 - cosmetic
+            pass
+        server.scene.set_up_direction("+z")  # REP-103: z up
+        server.scene.configure_default_lights(enabled=True, cast_shadow=options.shadows)
+        self.title = server.gui.add_markdown(f"## {title}")
+        self.scene = SceneView(server.scene, config, world_map=world_map, meshes=meshes,
+                               show_truth=mode in ("demo", "replay") and self._truth_known, options=options.scene)
+        self.controls: ControlsView | None = None
+        if runner is not None and mode != "replay":
+            self.controls = ControlsView(server, runner, sim=sim if mode == "demo" else None,
+                                         on_truth_toggle=self._set_truth_visible if mode == "demo" else None,
+                                         options=options.controls)
+        self.panels = PanelsView(server.gui, with_truth=self._truth_known, options=options.panels)
+        if self.controls is not None:
+            self.controls.build()
+        self._world_map = world_map or WorldMap()
+        server.on_client_connect(self._on_connect)
+
+    def _on_connect(self, client: Any) -> None:
+        """Start each new browser with an overview of the world from behind the robot's left."""
+        try:
+            x0, x1, y0, y1 = self._world_map.bounds
+            cx, cy, span = (x0 + x1) / 2, (y0 + y1) / 2, max(x1 - x0, y1 - y0)
+            client.camera.position = (cx - 0.55 * span, cy - 0.45 * span, 0.6 * span)
+            client.camera.look_at = (cx, cy, 0.0)
+            client.camera.up_direction = (0.0, 0.0, 1.0)
+        except Exception:  # noqa: BLE001 - cosmetic
+            log.debug("could not set the initial view", exc_info=True)
+
+    # ---------------------------------------------------------------------------- wiring
+    def attach(self) -> None:
+        """Listen to the runner's cycles and start the render thread."""
+        if self.runner is not None:
+            self.runner.add_listener(self.on_cycle)
+        self.start()
+
+    def start(self) -> None:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._render_loop, name="activetrack-dashboard", daemon=True)
+            self._thread.start()
+
+    def close(self) -> None:
+        self._closed.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+            self._thread = None
+        if self.controls is not None:
+            self.controls.close()
+
+    def set_world(self, world_map: WorldMap, meshes: Sequence[tuple[str, Any, tuple[int, int, int]]] | None = None) -> None:
+        """A world switch: redraw the static geometry and forget the history."""
+        with self._render_lock:
+            self._world_map = world_map
+            self.scene.set_world(world_map, meshes)
+            self.clear_history()
+
+    def clear_history(self) -> None:
+        with self._lock:
+            self.records = []
+            self._metrics_text = None
+        self.panels.clear_history()
+
+    def _set_truth_visible(self, value: bool) -> None:
+        with self._render_lock:
+            self.scene.truth_visible = value
+
+    # ---------------------------------------------------------------------------- cycles
+    def on_cycle(self, snapshot: Snapshot, frame: Frame | None) -> None:
+        """Runner listener (runner thread): record the cycle, hand the newest one to the render thread."""
+        truth = None
+        if self._truth_fn is not None:
+            try:
+                truth = self._truth_fn()
+            except Exception:  # noqa: BLE001 - a missing truth must not break the loop
+                truth = None
+        self.record(snapshot, truth)
+        with self._lock:
+            self._pending = (snapshot, frame, truth)
+        self._wake.set()
+
+    def record(self, snapshot: Snapshot, truth: Any = None) -> None:
+        """Append one cycle to the metrics records and the time-plot history."""
+        rec = cycle_record(snapshot, truth)
+        with self._lock:
+            self.records.append(rec)
+            self.panels.record(snapshot, truth, time.perf_counter())
+
+    def update(self, snapshot: Snapshot, frame: Frame | None = None, truth: Any = None, *, record: bool = True,
+               force: bool = True) -> float:
+        """Record (optionally) and render one cycle synchronously; returns the render's wall time (s)."""
+        if record:
+            self.record(snapshot, truth)
+        return self.render(snapshot, frame, truth, force=force)
+
+    def flush(self) -> float:
+        """Render the pending cycle now (tests); returns its wall time (0 when nothing was pending)."""
+        with self._lock:
+            pending, self._pending = self._pending, None
+        return 0.0 if pending is None else self.render(*pending, force=True)
+
+    def render(self, snapshot: Snapshot, frame: Frame | None, truth: Any, *, force: bool = False) -> float:
+        """Apply one cycle to every handle (one atomic batch for the browsers)."""
+        t0 = time.perf_counter()
+        with self._render_lock, self.server.atomic():
+            names = frozenset()
+            if self.controls is not None:
+                self.controls.sync_markers()
+                self.controls.sync_override(snapshot.override)
+                self.controls.render_log()
+                names = frozenset(self.controls.markers)
+            self.scene.update(snapshot, frame, truth, operator_names=names)
+            metrics_text = None
+            if self.panels.metrics_due(time.perf_counter()) or force:
+                metrics_text = self._metrics()
+            self.panels.update(snapshot, frame, now=time.perf_counter(), force=force, metrics_text=metrics_text,
+                               render_cost_s=self.last_render_s)
+        self.last_render_s = time.perf_counter() - t0
+        self.renders += 1
+        return self.last_render_s
+
+    def _metrics(self) -> str:
+        with self._lock:
+            records = list(self.records)
+        if len(records) < 2:
+            return "**Metrics so far:** -"
+        try:
+            m = compute_metrics(records, relocation_distance=self.config.agent.relocation_distance)
+        except Exception as err:  # noqa: BLE001 - a metrics bug must not blank the dashboard
+            log.exception("metrics failed")
+            return f"**Metrics so far:** unavailable ({type(err).__name__})"
+        return metrics_markdown(m, len(records))
+
+    def _render_loop(self) -> None:
+        period = 1.0 / self.options.max_update_hz if self.options.max_update_hz > 0 else 0.0
+        while not self._closed.is_set():
+            self._wake.wait(0.5)
+            self._wake.clear()
+            if self._closed.is_set():
+                break
+            with self._lock:
+                pending, self._pending = self._pending, None
+            if pending is None:
+                continue
+            t0 = time.perf_counter()
+            try:
+                self.render(*pending)
+            except Exception:  # noqa: BLE001 - keep showing later cycles
+                log.exception("dashboard render failed")
+            spent = time.perf_counter() - t0
+            if period > spent and not math.isinf(period):
+                self._closed.wait(period - spent)
+
+    # ---------------------------------------------------------------------------- info
+    @property
+    def operator_log(self) -> list[Any]:
+        """Every operator action: the agent's log (as applied) plus the run controls' log."""
+        out: list[Any] = []
+        if self.runner is not None:
+            out.extend(getattr(self.runner.agent, "operator_log", []))
+        if self.controls is not None:
+            out.extend(self.controls.operator_log)
+        return out

@@ -1,0 +1,167 @@
+"""``activetrack run --ros``: the agent (and the dashboard) against whatever speaks the HSR's ROS 2 interfaces.
+
+The real HSR, Gazebo or ``activetrack fake-hsr``: the robot side is :class:`hsr_bridge.ros.ros_robot.RosRobot`
+configured by a ROS-style parameter file (default ``assets/hsr_params.yaml``). At start-up it lists the
+topics that are live and, after ``liveness.startup_wait_s``, warns about the silent ones.
+
+Usage::
+
+    activetrack run --ros [--params FILE] [--world W] [--config TOML] [--no-dashboard]
+                          [--log RUN.mcap] [--duration S] [--seed N] [--method M] [--port P]
+
+rclpy is imported only when this command runs (never by ``activetrack --help``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from typing import Any, Sequence
+
+__all__ = ["main", "build_parser", "RosSession", "start_session"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="activetrack run", description="Agent + dashboard against a robot over ROS 2 (real or fake HSR).")
+    p.add_argument("--ros", action="store_true", help="talk to the robot over ROS 2 (the only backend of `run`)")
+    p.add_argument("--params", default=None, help="ROS parameter YAML (default: assets/hsr_params.yaml)")
+    p.add_argument("--world", default=None, help="world the agent knows (name or file); default: the parameter file's")
+    p.add_argument("--config", default=None, help="tracker config TOML (default: paper defaults)")
+    p.add_argument("--no-dashboard", action="store_true", help="run headless")
+    p.add_argument("--log", default=None, metavar="RUN.mcap", help="write the run log here")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    p.add_argument("--seed", type=int, default=0, help="seed of the agent's random generator")
+    p.add_argument("--method", choices=("despot", "pomcp", "greedy", "passive"), default=None, help="decision method")
+    p.add_argument("--host", default="127.0.0.1", help="dashboard bind address")
+    p.add_argument("--port", type=int, default=8080, help="dashboard port")
+    return p
+
+
+class RosSession:
+    """A running ``activetrack run --ros``: robot, agent, runner, optional log and dashboard."""
+
+    def __init__(self, robot: Any, agent: Any, runner: Any, writer: Any = None, dashboard: Any = None, url: str | None = None) -> None:
+        self.robot, self.agent, self.runner, self.writer, self.dashboard, self.url = robot, agent, runner, writer, dashboard, url
+
+    def close(self) -> None:
+        """Stop the loop, stop the base, close the log and the dashboard."""
+        try:
+            self.runner.stop()
+        finally:
+            try:
+                self.robot.close()
+            finally:
+                if self.writer is not None:
+                    self.writer.close()
+                if self.dashboard is not None:
+                    self.dashboard.close()
+
+
+def _world(name: str, params: Any) -> tuple[Any, Any]:
+    from tracker.types import WorldMap
+
+    if not name:
+        return WorldMap(bounds=tuple(params.world_bounds)), None
+    from hsr_bridge.sim import load_world
+
+    world = load_world(name)
+    return world.world_map(), world
+
+
+def start_session(args: argparse.Namespace) -> RosSession:
+    """Build and start everything ``main`` runs (tests use it in-process)."""
+    from hsr_bridge.ros.params import load_params
+    from hsr_bridge.ros.ros_robot import RosRobot
+    from tracker.agent import TrackerAgent
+    from tracker.assets import asset_path
+    from tracker.config import TrackerConfig
+    from tracker.runner import AgentRunner
+
+    params = load_params(args.params or asset_path("hsr_params.yaml"))
+    config = TrackerConfig.load(args.config) if args.config else TrackerConfig()
+    world_map, world = _world(args.world if args.world is not None else params.world, params)
+    robot = RosRobot(params, config)
+    agent = TrackerAgent(config, world=world_map, seed=args.seed, method=args.method)
+    runner = AgentRunner(robot, agent)
+    truth_fn = robot.ground_truth if params.topics.ground_truth else None
+    writer = None
+    if args.log:
+        from hsr_bridge.runlog import RunLogWriter, make_listener
+
+        writer = RunLogWriter(args.log, config=config, metadata={
+            "backend": "ros", "params": str(args.params or "hsr_params.yaml"), "world": world.name if world else "",
+            "seed": str(args.seed), "method": args.method or config.planner.method})
+        runner.add_listener(make_listener(writer, agent=agent, ground_truth=truth_fn))
+    dashboard = url = None
+    if not args.no_dashboard:
+        import viser
+
+        from webui.dashboard import Dashboard
+
+        server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
+        dashboard = Dashboard(server, runner, config=config, world_map=world_map, meshes=world.meshes() if world else None,
+                              mode="ros", truth_fn=truth_fn, title="activetrack · ROS 2")
+        dashboard.attach()
+        url = f"http://{args.host}:{server.get_port()}"
+    runner.start()
+    return RosSession(robot, agent, runner, writer, dashboard, url)
+
+
+def _report_topics(session: RosSession, wait_s: float) -> None:
+    """Print the live inputs as soon as the essential ones deliver; after ``wait_s``, warn about silent ones."""
+    robot = session.robot
+    t0 = time.monotonic()
+    robot.wait_for_topics(wait_s)
+    status = robot.topic_status()
+    live = [f"{s.topic} ({s.messages})" for s in status.values() if s.messages > 0]
+    print(f"activetrack run: live topics: {', '.join(live) or 'none'}", flush=True)
+    time.sleep(max(0.0, wait_s - (time.monotonic() - t0)))
+    silent = robot.silent_topics()
+    if silent:
+        print(f"activetrack run: WARNING: no messages after {wait_s:.0f} s on: {', '.join(silent)}", file=sys.stderr, flush=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(list(argv) if argv is not None else None)
+    if not args.ros:
+        print("activetrack run: only the ROS 2 backend exists; pass --ros (the simulator runs with `activetrack demo`)", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    from hsr_bridge.detectors import DetectorConfigError
+    from hsr_bridge.ros.params import ParamsError
+    from tracker.config import ConfigError
+
+    try:
+        session = start_session(args)
+    except (DetectorConfigError, ParamsError, ConfigError, FileNotFoundError, ValueError) as err:
+        print(f"activetrack run: {err}", file=sys.stderr)
+        return 2
+    import signal
+
+    def _terminate(*_: Any) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _terminate)  # SIGTERM stops the base like Ctrl+C does
+    if session.url:
+        print(f"activetrack run: dashboard at {session.url}", flush=True)
+    t0 = time.monotonic()
+    try:
+        _report_topics(session, session.robot.params.liveness.startup_wait_s)
+        while args.duration is None or time.monotonic() - t0 < args.duration:
+            time.sleep(0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        robot = session.robot
+        cycles = session.runner.cycles
+        session.close()
+        drops = ", ".join(f"{k} {v}" for k, v in sorted(robot.drops.items())) or "none"
+        print(f"activetrack run: {cycles} cycles, {robot.twists_sent} twists and {robot.head_goals_sent} head goals sent; "
+              f"dropped messages: {drops}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
