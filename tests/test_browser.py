@@ -1,10 +1,13 @@
 """End-to-end tests of the dashboard in a real headless Chromium (Debian ``chromium`` + pip playwright).
 
 The whole demo runs in-process (simulator, agent, runner, dashboard on a free port); the browser
-loads the page, sees the scene nodes, clicks Stop, chooses ActiveMove, and a second browser sees
-the same state. A screenshot is saved as a test artifact (``$ACTIVETRACK_ARTIFACTS`` or pytest's
-tmp dir); with ``ACTIVETRACK_SCREENSHOT=docs/dashboard.png`` the screenshot taken during the
-occlusion is written there too (this is how the README's picture is made).
+loads the page, sees the scene nodes, clicks Stop, chooses ActiveMove, has a bad marker refused
+with a notification, and an action from a second browser shows in the first. A screenshot taken
+during the scenario's occlusion is saved as a test artifact (``$ACTIVETRACK_ARTIFACTS`` or
+pytest's tmp dir); with ``ACTIVETRACK_SCREENSHOT=docs/dashboard.png`` it is written there too
+(this is how the README's picture is made)::
+
+    ACTIVETRACK_SCREENSHOT=docs/dashboard.png python -m pytest tests/test_browser.py -k connects
 """
 
 from __future__ import annotations
@@ -129,7 +132,7 @@ def test_page_connects_and_shows_particles_and_frustums(demo, page, tmp_path_fac
         hide = page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
         frame = demo.agent.last_snapshot.t
         page.wait_for_function("document.body.innerText.includes('t = %.1f s')" % frame, timeout=60_000)
-        time.sleep(2.0)
+        time.sleep(1.0)
         shot = artifacts_dir(tmp_path_factory) / "dashboard_occlusion.png"
         page.screenshot(path=str(shot))
         hide.evaluate("e => e.remove()")
@@ -141,6 +144,18 @@ def test_page_connects_and_shows_particles_and_frustums(demo, page, tmp_path_fac
     if target:
         Path(target).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(shot, target)
+
+
+def test_active_move_override_changes_the_agents_action(demo, page):
+    choose_override(page, "ActiveMove")
+    wait_until(lambda: (s := demo.agent.last_snapshot).override == "active_move" and s.action == Action.ACTIVE_MOVE,
+               60, "the agent to run ActiveMove")
+    page.wait_for_function("document.body.innerText.includes('OVERRIDE: ACTIVE_MOVE')", timeout=60_000)
+    choose_override(page, "Auto")
+    wait_until(lambda: demo.agent.last_snapshot.override == "auto", 60, "override auto")
+    page.wait_for_function("!document.body.innerText.includes('OVERRIDE: ACTIVE_MOVE')", timeout=60_000)
+    kinds = [(e.kind, e.detail) for e in demo.agent.operator_log]
+    assert ("override", "active_move") in kinds and ("override", "auto") in kinds
 
 
 def test_stop_button_zeroes_the_command_and_resume_releases(demo, page):
@@ -180,19 +195,15 @@ def test_marker_outside_the_world_is_refused_with_a_notification(demo, page):
     assert demo.runner.last_error is None and demo.runner._thread.is_alive()
 
 
-def test_active_move_override_changes_the_action_and_shows_in_a_second_browser(demo, browser, page):
+def test_an_action_in_a_second_browser_shows_in_the_first(demo, browser, page):
     # Last test: the new page is in front (a background page renders no frames, so it is only read).
     other = open_page(browser, demo.url, width=640, height=480)
     wait_node(other, "/robot")
-    choose_override(other, "ActiveMove")
-    wait_until(lambda: (s := demo.agent.last_snapshot).override == "active_move" and s.action == Action.ACTIVE_MOVE,
-               60, "the agent to run ActiveMove")
-    for p in (other, page):   # the action from one browser shows in both
-        p.wait_for_function("document.body.innerText.includes('OVERRIDE: ACTIVE_MOVE')", timeout=60_000)
-    choose_override(other, "Auto")
-    wait_until(lambda: demo.agent.last_snapshot.override == "auto", 60, "override auto")
-    page.wait_for_function("!document.body.innerText.includes('OVERRIDE: ACTIVE_MOVE')", timeout=60_000)
-    assert page.get_by_label("Override").input_value() == "Auto"
-    kinds = [(e.kind, e.detail) for e in demo.agent.operator_log]
-    assert ("override", "active_move") in kinds and ("override", "auto") in kinds
+    other.get_by_role("button", name="STOP", exact=True).click(force=True, no_wait_after=True)
+    wait_until(lambda: demo.agent.last_snapshot.stopped, 60, "the latched stop")
+    for p in (other, page):
+        p.wait_for_function("document.body.innerText.includes('STOPPED')", timeout=60_000)
+    other.get_by_role("button", name="Resume", exact=True).click(force=True, no_wait_after=True)
+    wait_until(lambda: not demo.agent.last_snapshot.stopped, 60, "resume")
+    page.wait_for_function("!document.body.innerText.includes('STOPPED')", timeout=60_000)
     other.close()

@@ -74,8 +74,9 @@ def test_update_floor_keeps_ratios_of_the_rest():
     raw = lik * prior / np.sum(lik * prior)
     post = model.update(prior, theta)
     assert post.sum() == pytest.approx(1.0)
-    assert post.min() >= 1e-3 - 1e-15
-    low = raw < 1e-3
+    floor = np.array([1e-3, 1e-3, 1e-3, 0.0])  # Irrecoverable has no floor
+    assert np.all(post >= floor - 1e-15)
+    low = raw < floor
     assert low.any()
     np.testing.assert_allclose(post[low], 1e-3)
     high = ~low
@@ -180,7 +181,7 @@ def test_bad_inputs_raise_with_clear_messages(belief, theta, message):
 
 def test_estimator_belief_unchanged_after_bad_input():
     est = ContextEstimator(ContextConfig(), SensorConfig())
-    np.testing.assert_allclose(est.belief, [0.97, 0.01, 0.01, 0.01])
+    np.testing.assert_allclose(est.belief, ContextConfig().initial_belief)
     est.step([0, 1, 1, 0], Action.TRACK, False)
     before = est.belief
     for theta, dist in [([np.nan, 0, 0, 0], None), ([1, 0, 0, 0], float("nan")), ([1, 0, 0, 0], -1.0)]:
@@ -196,5 +197,5 @@ def test_estimator_belief_unchanged_after_bad_input():
     est.belief = [2.0, 1.0, 0.5, 0.5]  # set directly (the agent forces Irrecoverable this way): normalised
     np.testing.assert_allclose(est.belief, [0.5, 0.25, 0.125, 0.125])
     est.reset()
-    np.testing.assert_allclose(est.belief, [0.97, 0.01, 0.01, 0.01])
+    np.testing.assert_allclose(est.belief, ContextConfig().initial_belief)
     assert ContextModel.most_likely(est.belief) is Context.VISIBLE

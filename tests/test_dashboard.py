@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-viser = pytest.importorskip("viser")
+import viser  # noqa: E402
 
 from tracker.agent import TrackerAgent
 from tracker.config import TrackerConfig
@@ -231,7 +231,11 @@ def test_stop_zeroes_the_command_at_once_and_latches_until_resume(rig):
 def test_teleop_hold_drives_and_release_gives_control_back(rig):
     dash, runner, robot = rig
     cycle(dash, runner)
-    dash.controls.hold_teleop(Command(wz=0.5))
+    # What the browser does while "Turn left" is held: the button's hold callbacks fire at hold_hz.
+    button = dash.controls.teleop_buttons["Turn left"]
+    (hold,) = button._button_impl.hold_cbs_from_freq[dash.controls._opt.hold_hz]
+    hold(Event())
+    hold(Event())
     snap = cycle(dash, runner)
     assert snap.command.wz > 0 and snap.command.vx == 0.0
     assert dash.controls.teleop_active
@@ -337,3 +341,133 @@ def test_runner_listener_renders_newest_cycle_in_the_render_thread(rig):
         time.sleep(0.01)
     assert dash.renders >= 1 and len(dash.records) == 3
     assert "Track" in dash.panels.action.content
+
+
+# ------------------------------------------------------------------------------------- replay
+def test_replay_rebuilds_logged_cycles_and_seeks(tmp_path, server):
+    from hsr_bridge.runlog import RunLogWriter, make_listener, read_run
+    from webui.replay import ReplayPlayer, load_cycles
+
+    config = TrackerConfig()
+    robot = ScriptedRobot(config)
+    agent = TrackerAgent(config, world=WORLD, seed=1, method="greedy")
+    runner = AgentRunner(robot, agent)
+
+    @dataclass
+    class Truth:  # the fields of the simulator's GroundTruth the dashboard draws
+        target_position: tuple = tuple(TARGET)
+        target_visible: bool = True
+        people_positions: tuple = ((1.0, 2.0, 0.0),)
+
+    path = tmp_path / "run.mcap"
+    writer = RunLogWriter(path, config=config, metadata={"scenario": "scripted"})
+    runner.add_listener(make_listener(writer, agent=agent, ground_truth=Truth))
+    logged = [runner.cycle() for _ in range(30)]
+    writer.close()
+    cycles = load_cycles(read_run(path, with_particles=True))
+    assert len(cycles) == 30
+    for got, want in zip(cycles, logged):
+        assert got.snapshot.t == pytest.approx(want.t)
+        np.testing.assert_allclose(got.snapshot.context_belief, want.context_belief, atol=1e-9)
+        assert got.snapshot.action == want.action
+    np.testing.assert_allclose(cycles[5].truth.target_position, TARGET)
+    np.testing.assert_allclose(cycles[5].truth.people_positions, [[1.0, 2.0, 0.0]])
+
+    dash = Dashboard(server, None, config=config, world_map=WORLD, mode="replay", with_truth=True)
+    player = ReplayPlayer(dash, cycles)
+    player.seek(19)
+    t_hist, _ = dash.panels.history
+    assert len(t_hist) == 20 and t_hist[-1] == pytest.approx(logged[19].t)   # plots rebuilt up to the seek
+    assert "cycle 20 / 30" in player.position.content
+    assert player.slider.value == pytest.approx(round(logged[19].t, 1))
+    assert player.step() and player.index == 20
+    player.seek_time(logged[3].t + 0.01)
+    assert player.index == 3 and len(dash.panels.history[0]) == 4
+    player.set_speed(float("inf"))
+    player.set_playing(True)
+    deadline = time.monotonic() + 10
+    while player.playing and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert player.index == 29 and not player.playing
+    player.close()
+    dash.close()
+
+
+# --------------------------------------------------------------------------------------- demo
+@pytest.fixture
+def demo_app():
+    from webui.demo import build_demo
+
+    app = build_demo(scenario="occlusion", seed=2, port=0, start=False, realtime=False, method="greedy")
+    yield app
+    app.close()
+
+
+def test_demo_draws_simulator_meshes_and_toggleable_truth(demo_app):
+    app = demo_app
+    snap = app.runner.cycle()
+    truth = app.sim.ground_truth()
+    app.dashboard.update(snap, None, truth)
+    names = set(app.server.scene._handle_from_node_name)
+    assert "/world/static_table" in names and "/world/movable_crate" in names and "/truth/target" in names
+    scene = app.dashboard.scene
+    # Dynamic meshes are drawn where the world file puts them and shifted to the truth.
+    (crate, c0), = scene._movables
+    np.testing.assert_allclose(np.asarray(crate.position) + c0, truth.box_centers[0], atol=1e-9)
+    target, t0 = scene._truth_meshes["target"]
+    np.testing.assert_allclose(np.asarray(target.position) + t0, truth.target_position, atol=1e-9)
+    people = {n for n in names if n.startswith("/truth/person_")}
+    assert len(people) == len(truth.people_positions) >= 1
+    assert target.visible
+    app.dashboard.controls.show_truth.value = False       # the "Show ground truth" checkbox
+    assert not target.visible and not any(h.visible for h, _ in scene._people_meshes)
+    app.dashboard.update(app.runner.cycle(), None, app.sim.ground_truth())
+    assert not target.visible                              # stays hidden while unticked
+    app.dashboard.controls.show_truth.value = True
+    assert target.visible
+
+
+def test_demo_run_controls_pause_speed_and_switch_world(demo_app):
+    app = demo_app
+    c, sim_ctl = app.dashboard.controls, app.simulation
+    app.runner.cycle()
+    c.speed.value = "5x"
+    assert app.sim.speed == 5.0
+    c.pause.value = True
+    assert app.runner.paused
+    c.pause.value = False
+    assert not app.runner.paused
+    cycles = app.runner.cycles
+    app.runner.start()
+    c.step_button.value = True                             # Single step: pauses, runs exactly one cycle
+    assert c.pause.value and app.runner.paused
+    deadline = time.monotonic() + 5
+    while app.runner.cycles < cycles + 1 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.2)
+    assert app.runner.cycles == cycles + 1
+    app.runner.stop()
+    c.pause.value = False
+    name = c.place_marker((1.0, -2.0))
+    old_agent, old_sim = app.agent, app.sim
+    c.world_select.value = c.world_select.options[0]       # the scenario's own world
+    c.scenario_select.value = "people_open_space"
+    c.load_button.value = True                             # a click: new simulator + agent swapped in
+    assert app.agent is not old_agent and app.sim is not old_sim and app.sim.world.name == "open_space"
+    assert app.sim.speed == 5.0
+    assert [o.name for o in app.agent.occluders] == [name]  # markers carried over
+    names = set(app.server.scene._handle_from_node_name)
+    assert not any(n.startswith("/world/static_table") for n in names)
+    snap = app.runner.cycle()
+    assert snap.t > 0
+    kinds = [k for _, k, _ in c.operator_log]
+    assert kinds == ["speed", "pause", "pause", "pause", "step", "pause", "load"]
+    assert any(e.kind == "add_occluder" for e in app.dashboard.operator_log)   # the old agent's log is kept
+
+
+def test_demo_command_prints_the_url_and_exits(capsys):
+    from webui.demo import main
+
+    assert main(["--port", "0", "--exit-after", "0.5", "--method", "greedy"]) == 0
+    out = capsys.readouterr().out
+    assert "activetrack demo: dashboard at http://127.0.0.1:" in out

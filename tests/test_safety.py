@@ -278,3 +278,20 @@ def test_operator_stop_reaches_the_robot_at_once_and_holds_until_resume():
     resumed = [agent.step(sim.observe()) for _ in range(3)]
     assert not resumed[-1].stopped
     assert [s.command.vx for s in resumed] == pytest.approx([0.05, 0.10, 0.15])  # from rest, acceleration-limited
+
+
+def test_obstacle_refusal_moves_returns_from_the_laser_origin_to_the_base_centre():
+    # Laser 0.17 m ahead of the base centre. A return 0.1 m straight ahead of the laser is 0.27 m
+    # ahead of the base (< 0.3 m): blocked. A return 0.1 m to the laser's left is at (0.17, 0.1):
+    # 0.197 m from the centre, in direction u = (0.17, 0.1) / 0.197.
+    o = (0.17, 0.0)
+    assert refuse_obstacle_motion((0.1, 0.0), np.array([0.0]), np.array([0.1]), 0.3, origin_xy=o) == pytest.approx([0.0, 0.0])
+    assert refuse_obstacle_motion((0.1, 0.0), np.array([0.0]), np.array([0.2]), 0.3, origin_xy=o) == pytest.approx([0.1, 0.0])
+    u = np.array([0.17, 0.1]) / math.hypot(0.17, 0.1)
+    v = np.array([0.0, 0.1])
+    expect = v - (v @ u) * u
+    got = refuse_obstacle_motion(v, np.array([math.pi / 2]), np.array([0.1]), 0.3, origin_xy=o)
+    assert got == pytest.approx(expect)
+    layer = SafetyLayer(TrackerConfig(), options=SafetyOptions(scan_origin_xy=o))
+    out, _ = layer.filter(Command(vx=0.04), t=0.0, q=Q0, scan=(np.array([0.0]), np.array([0.1])))
+    assert out.is_base_zero

@@ -345,6 +345,17 @@ class TrackerAgent:
             return features
         return dataclasses.replace(features, depth_drop=depth_drop, overlap=overlap)
 
+    def _lift_out_of_furniture(self, positions: np.ndarray) -> None:
+        """Particles inside a static obstacle are put on its top surface (in place)."""
+        z_max = self.config.motion.target_height_range[1]
+        lift = self.config.motion.surface_clearance
+        for box in self.world.obstacles:
+            lo, hi = box.lower, box.upper
+            if hi[2] + lift > z_max:
+                continue  # walls and tall cabinets: nothing rests inside or on them
+            inside = np.all((positions >= lo) & (positions <= hi), axis=1)
+            positions[inside, 2] = hi[2] + lift
+
     def _all_occluders(self) -> tuple[Occluder, ...]:
         with self._lock:
             markers = tuple(self._markers.values())
@@ -450,9 +461,8 @@ class TrackerAgent:
         theta = features.as_array()
         pf = self._ensure_filter(frame, features)
         pose = camera_pose(q, cfg.head)
-        if self.method != "passive":
-            features = self._occlusion_evidence(features, frame, pose)
-            theta = features.as_array()
+        features = self._occlusion_evidence(features, frame, pose)
+        theta = features.as_array()
         if features.target:
             self._last_seen_t = frame.t
         elif self._last_seen_t is None:
@@ -463,8 +473,8 @@ class TrackerAgent:
         target_distance = None
         if features.target_point is not None:
             target_distance = float(np.linalg.norm(np.asarray(features.target_point) - pose[:3, 3]))
-        if self.method != "passive":
-            self.context.step(theta, self._action, completed, target_distance=target_distance)
+        # (passive keeps the belief as an observer only: its motion model stays Visible.)
+        self.context.step(theta, self._action, completed, target_distance=target_distance)
 
         # 3. particles: predict with the context mixture (eq. 3-6), update with eq. 13.
         self._update_velocity(features, frame.t)
@@ -482,6 +492,7 @@ class TrackerAgent:
             last_estimate=pf.estimate(),
         )
         pf.predict(self._context_belief_for_motion(), dt, mctx)
+        self._lift_out_of_furniture(pf.belief.positions)
         pf.update(pose, frame.intrinsics, target_point=features.target_point, occluders=occluders, depth=frame.depth)
         if pf.last_warning:
             events.append(pf.last_warning)
@@ -532,6 +543,8 @@ class TrackerAgent:
             except Exception as err:
                 events.append(f"executor error ({type(err).__name__}: {err}); stopping the base")
                 command, self._status = Command.stop(), "failed"
+        if self.method == "passive":
+            command = Command(pan=command.pan, tilt=command.tilt)  # head tracking only
         if self._command_override is not None:
             command = self._command_override
         command, reasons = self.safety.filter(command, t=frame.t, q=q, scan=frame.scan)

@@ -217,6 +217,9 @@ class MotionConfig(_Section):
     context_redraw_time_s: float = field(default=1.0, metadata=_range(0.0, lo_open=True))
     """Mean time (s) after which a particle of a non-Visible component is redrawn from that
     component's Gaussian (eq. 36-37); in between it stays put. The paper redraws every step."""
+    surface_clearance: float = field(default=0.12, metadata=_range(0.0))
+    """A particle predicted into a piece of furniture is lifted onto its top, this high above it
+    (about half a bottle): objects rest on surfaces, they are not inside tables."""
     target_height_range: tuple[float, float] = field(default=(0.0, 2.0), metadata=_range(-10.0, 10.0))
     """Heights (m) a target can have; predictions are clipped to this band."""
 
@@ -281,18 +284,22 @@ class ContextConfig(_Section):
         metadata=_range(0.0, 1.0),
     )
     """T(s, ActiveMove, s'): a move to q* is what recovers an Occlusion."""
-    initial_visible_belief: float = field(default=0.97, metadata=_range(0.0, 1.0, lo_open=True, hi_open=True))
-    """b_0(Visible) at start; the rest is spread evenly over the other states."""
-    per_frame_transition_scale: float = field(default=0.05, metadata=_range(0.0, 1.0))
+    initial_belief: tuple[float, float, float, float] = field(default=(0.97, 0.01, 0.019, 0.001), metadata=_range(0.0, 1.0))
+    """b_0 over (V, O, D, I) at start: the target is in view. Irrecoverable starts far below
+    Disappearance, since no feature tells them apart (see observation_table)."""
+    per_frame_transition_scale: float = field(default=0.0, metadata=_range(0.0, 1.0))
     """Fraction of an action's transition applied per frame while the action runs (eq. 27 uses 0)."""
     belief_floor: float = field(default=1e-4, metadata=_range(0.0, 0.1))
-    """Each context probability is kept at least this large, so no state becomes impossible."""
+    """Visible, Occluded and Disappearance are kept at least this probable, so none becomes
+    impossible; Irrecoverable has no floor (it follows failed actions and the timeout only)."""
     irrecoverable_timeout_s: float = field(default=60.0, metadata=_range(0.0, lo_open=True))
     """Failure mode: target not re-located within this time -> Irrecoverable (paper: 1 min)."""
 
     def _check(self, prefix: str) -> None:
         if len(self.observation_table) != 4 or any(len(r) != 4 for r in self.observation_table):
             raise ConfigError(f"{prefix}.observation_table: must be 4 rows x 4 columns")
+        if len(self.initial_belief) != 4 or abs(sum(self.initial_belief) - 1.0) > 1e-6:
+            raise ConfigError(f"{prefix}.initial_belief: must be 4 probabilities summing to 1")
         for name in ("transition_track", "transition_search", "transition_active_move"):
             m = getattr(self, name)
             if len(m) != 4 or any(len(r) != 4 for r in m):

@@ -55,6 +55,10 @@ class ContextModel:
 
     def __init__(self, cfg: ContextConfig, sensor: SensorConfig) -> None:
         self.cfg = cfg
+        # Irrecoverable has no floor: no feature tells it from Disappearance, so it is reached
+        # through the transitions of fig. 4 (failed actions) and the failure timeout only.
+        self._floor = np.full(NUM_CONTEXTS, cfg.belief_floor)
+        self._floor[Context.IRRECOVERABLE] = 0.0
         self.sensor = sensor
         self._p1 = np.asarray(cfg.observation_table, dtype=np.float64)  # [feature i, state s] = p(theta_i=1|s)
         self._transitions = {
@@ -146,7 +150,7 @@ class ContextModel:
         total = post.sum()
         if not (np.isfinite(total) and total > 0.0):
             raise InvalidInputError(f"context update: posterior vanished (likelihood {lik.tolist()}, belief {b.tolist()})")
-        return _apply_floor(post / total, self.cfg.belief_floor)
+        return _apply_floor(post / total, self._floor)
 
     @staticmethod
     def most_likely(belief) -> Context:
@@ -154,10 +158,24 @@ class ContextModel:
         return Context(int(np.argmax(_check_belief(belief))))
 
 
-def _apply_floor(b: np.ndarray, floor: float) -> np.ndarray:
-    """Raise entries below ``floor`` to it and rescale the rest so that the vector sums to 1."""
-    if floor <= 0.0:
+def _apply_floor(b: np.ndarray, floor: float | np.ndarray) -> np.ndarray:
+    """Raise entries below ``floor`` (a scalar or one value per state) to it and rescale the rest
+    so that the vector sums to 1."""
+    floor = np.broadcast_to(np.asarray(floor, dtype=np.float64), b.shape)
+    if not np.any(floor > 0.0):
         return b
+    b = b.copy()
+    low = np.zeros(b.shape, dtype=bool)
+    for _ in range(b.size):
+        new_low = low | (b < floor)
+        if np.array_equal(new_low, low):
+            break
+        low = new_low
+        rest = b[~low].sum()
+        b[low] = floor[low]
+        if rest > 0.0:
+            b[~low] *= (1.0 - floor[low].sum()) / rest
+    return b
     b = b.copy()
     low = np.zeros(b.shape, dtype=bool)
     for _ in range(b.size):
@@ -175,7 +193,7 @@ def _apply_floor(b: np.ndarray, floor: float) -> np.ndarray:
 class ContextEstimator:
     """Holds the context belief and advances it one frame at a time (eq. 22-23, 27).
 
-    The initial belief puts ``cfg.initial_visible_belief`` on Visible and spreads the rest evenly.
+    The initial belief is ``cfg.initial_belief`` (the target in view).
     """
 
     def __init__(self, cfg: ContextConfig, sensor: SensorConfig) -> None:
@@ -183,10 +201,7 @@ class ContextEstimator:
         self.reset()
 
     def initial_belief(self) -> np.ndarray:
-        p_visible = self.model.cfg.initial_visible_belief
-        b = np.full(NUM_CONTEXTS, (1.0 - p_visible) / (NUM_CONTEXTS - 1))
-        b[Context.VISIBLE] = p_visible
-        return b
+        return np.array(self.model.cfg.initial_belief, dtype=np.float64)
 
     @property
     def belief(self) -> np.ndarray:

@@ -56,6 +56,9 @@ class SafetyOptions:
     watchdog_repeat_s: float = 0.1
     """While a watchdog condition holds, ``send_stop`` is repeated at this interval (s), since the
     HSR's base controller expects commands at >= 10 Hz and a best-effort message may be lost."""
+    scan_origin_xy: tuple[float, float] = (0.0, 0.0)
+    """Where the laser scan's rays start, in the base frame (m). (0, 0) when the scan has already
+    been moved to the base centre; the HSR's laser and the simulator's sit about 0.17 m ahead."""
 
 
 # ----------------------------------------------------------------------------- clamping
@@ -184,6 +187,8 @@ def refuse_obstacle_motion(
     angles: np.ndarray,
     ranges: np.ndarray,
     stop_distance: float,
+    *,
+    origin_xy: Sequence[float] = (0.0, 0.0),
 ) -> np.ndarray:
     """Remove from a planar base velocity every component towards laser returns nearer than ``stop_distance``.
 
@@ -198,6 +203,8 @@ def refuse_obstacle_motion(
         angles: (N,) beam angles (rad) in the base frame, 0 forward, counter-clockwise positive.
         ranges: (N,) ranges (m); NaN, inf and non-positive values are no return.
         stop_distance: returns nearer than this (m, from the base origin) block motion towards them.
+        origin_xy: where the rays start in the base frame; each return is moved to the base origin
+            (point = origin + r (cos a, sin a)) before its distance and direction are taken.
 
     Returns:
         (2,) the permitted velocity.
@@ -207,10 +214,14 @@ def refuse_obstacle_motion(
     r = np.asarray(ranges, dtype=np.float64).reshape(-1)
     if a.shape != r.shape:
         raise InvalidInputError(f"laser scan: {a.size} angles but {r.size} ranges")
-    near = np.isfinite(r) & np.isfinite(a) & (r > 0.0) & (r < stop_distance)
+    ok = np.isfinite(r) & np.isfinite(a) & (r > 0.0)
+    o = np.asarray(origin_xy, dtype=np.float64).reshape(2)
+    pts = o[None, :] + r[ok, None] * np.stack([np.cos(a[ok]), np.sin(a[ok])], axis=1)
+    dist = np.linalg.norm(pts, axis=1)
+    near = (dist < stop_distance) & (dist > 0.0)
     if not np.any(near) or not np.any(v):
         return v
-    u = np.stack([np.cos(a[near]), np.sin(a[near])], axis=1)  # (K, 2)
+    u = pts[near] / dist[near, None]  # (K, 2) unit directions from the base origin
     tol = 1e-12
     if np.all(u @ v <= tol):
         return v
@@ -333,7 +344,8 @@ class SafetyLayer:
             if scan is not None and not (out.vx == 0.0 and out.vy == 0.0):
                 try:
                     angles, ranges = scan
-                    v = refuse_obstacle_motion((out.vx, out.vy), angles, ranges, self.config.agent.obstacle_stop_distance)
+                    v = refuse_obstacle_motion((out.vx, out.vy), angles, ranges, self.config.agent.obstacle_stop_distance,
+                                               origin_xy=self.options.scan_origin_xy)
                 except (InvalidInputError, TypeError, ValueError) as err:
                     reasons.append(f"safety: laser scan unusable ({err}); stopping the base")
                     v = np.zeros(2)
@@ -450,12 +462,13 @@ class Watchdog:
             send = reason is not None and (started or now - self._last_sent >= self.options.watchdog_repeat_s)
             if send:
                 self._last_sent = now
+                self.stops_sent += 1
         if send:
-            self.stops_sent += 1
             try:
                 self.send_stop()
             except Exception:  # the watchdog must survive a failing robot link
-                self.errors += 1
+                with self._lock:
+                    self.errors += 1
         return reason
 
     def _run(self) -> None:

@@ -31,6 +31,7 @@ OVERRIDE_CHOICES: dict[str, Override] = {
     "Auto": "auto", "Track": "track", "Search": "search", "ActiveMove": "active_move", "Stop": "stop",
 }
 _OVERRIDE_LABEL = {v: k for k, v in OVERRIDE_CHOICES.items()}
+SCENARIO_WORLD = "(the scenario's world)"
 SPEEDS: dict[str, float] = {"1x": 1.0, "2x": 2.0, "5x": 5.0, "max": float("inf")}
 
 MarkerShape = Literal["sphere", "box"]
@@ -182,21 +183,23 @@ class ControlsView:
                 self.pause.on_update(lambda e: self._sim_call(e.client, "pause", str(self.pause.value),
                                                               lambda: sim.set_paused(bool(self.pause.value))))
                 self.step_button = gui.add_button("Single step")
-                self.step_button.on_click(lambda e: self._sim_call(e.client, "step", "", sim.step_once))
+                self.step_button.on_click(lambda e: self._single_step(e.client))
                 self.speed = gui.add_button_group("Speed", tuple(SPEEDS))
                 self.speed.on_click(lambda e: self._sim_call(e.client, "speed", self.speed.value,
                                                              lambda: sim.set_speed(SPEEDS[self.speed.value])))
                 self.reset_button = gui.add_button("Reset")
                 self.reset_button.on_click(lambda e: self._sim_call(e.client, "reset", "", sim.reset))
-                worlds, scenarios = tuple(sim.worlds) or ("lab",), tuple(sim.scenarios) or ("occlusion",)
-                w0, s0 = getattr(sim, "world_name", None), getattr(sim, "scenario_name", None)
-                self.world_select = gui.add_dropdown("World", worlds, initial_value=w0 if w0 in worlds else worlds[0])
+                worlds = (SCENARIO_WORLD,) + tuple(sim.worlds)
+                scenarios = tuple(sim.scenarios) or ("occlusion",)
+                s0 = getattr(sim, "scenario_name", None)
+                self.world_select = gui.add_dropdown("World", worlds, initial_value=SCENARIO_WORLD)
                 self.scenario_select = gui.add_dropdown("Scenario", scenarios,
                                                         initial_value=s0 if s0 in scenarios else scenarios[0])
                 self.load_button = gui.add_button("Load world + scenario")
                 self.load_button.on_click(lambda e: self._sim_call(
                     e.client, "load", f"{self.world_select.value}/{self.scenario_select.value}",
-                    lambda: sim.load(self.world_select.value, self.scenario_select.value)))
+                    lambda: sim.load(None if self.world_select.value == SCENARIO_WORLD else self.world_select.value,
+                                     self.scenario_select.value)))
                 if on_truth_toggle is not None:
                     self.show_truth = gui.add_checkbox("Show ground truth", initial_value=True)
                     self.show_truth.on_update(lambda e: on_truth_toggle(bool(self.show_truth.value)))
@@ -237,6 +240,12 @@ class ControlsView:
         except Exception as err:  # noqa: BLE001
             log.exception("simulation control %s failed", kind)
             self._notify(client, f"{kind} failed", f"{type(err).__name__}: {err}")
+
+    def _single_step(self, client: Any) -> None:
+        """Single step pauses the run (the Pause box shows it) and runs one cycle."""
+        if self.pause is not None and not self.pause.value:
+            self.pause.value = True
+        self._sim_call(client, "step", "", self._sim.step_once)
 
     # ----------------------------------------------------------------------------- stop
     def stop(self, client: Any = None) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import html
 import math
+import threading
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
@@ -173,6 +174,7 @@ class PanelsView:
             title="action", scales={"x": uplot.Scale(time=False), "y": uplot.Scale(range=(-0.5, 2.5))}, aspect=2.5)
         self.metrics = gui.add_markdown("**Metrics so far:** -")
         self.perf = gui.add_markdown("**Rate:** -")
+        self._hist_lock = threading.Lock()
         self._hist_t: deque[float] = deque()
         self._hist_rows: deque[tuple[float, ...]] = deque()
         self._wall: deque[float] = deque(maxlen=50)
@@ -182,9 +184,10 @@ class PanelsView:
 
     # ---------------------------------------------------------------------------- history
     def clear_history(self) -> None:
-        self._hist_t.clear()
-        self._hist_rows.clear()
-        self._wall.clear()
+        with self._hist_lock:
+            self._hist_t.clear()
+            self._hist_rows.clear()
+            self._wall.clear()
 
     def record(self, snapshot: Snapshot, truth: Any, wall_time: float) -> None:
         """Append this cycle to the time-plot history (kept for plot_window_s)."""
@@ -200,26 +203,31 @@ class PanelsView:
         b = np.nan_to_num(np.asarray(snapshot.context_belief, dtype=np.float64).ravel(), nan=0.0)
         b = b[:4] if b.size >= 4 else np.zeros(4)
         a = float(int(snapshot.action)) if snapshot.action is not None else -1.0
-        if self._hist_t and snapshot.t < self._hist_t[-1]:  # time went back: a reset or a seek
-            self._hist_t.clear()
-            self._hist_rows.clear()
-        self._hist_t.append(float(snapshot.t))
-        self._hist_rows.append((d_est, d_true, *map(float, b), a))
-        while self._hist_t and self._hist_t[0] < snapshot.t - self._opt.plot_window_s - 1e-6:
-            self._hist_t.popleft()
-            self._hist_rows.popleft()
-        self._wall.append(wall_time)
+        with self._hist_lock:
+            if self._hist_t and snapshot.t < self._hist_t[-1]:  # time went back: a reset or a seek
+                self._hist_t.clear()
+                self._hist_rows.clear()
+            self._hist_t.append(float(snapshot.t))
+            self._hist_rows.append((d_est, d_true, *map(float, b), a))
+            while self._hist_t and self._hist_t[0] < snapshot.t - self._opt.plot_window_s - 1e-6:
+                self._hist_t.popleft()
+                self._hist_rows.popleft()
+            self._wall.append(wall_time)
 
     @property
     def history(self) -> tuple[np.ndarray, np.ndarray]:
         """(times (n,), rows (n, 7): d_est, d_true, b_V, b_O, b_D, b_I, action)."""
-        return np.asarray(self._hist_t, dtype=np.float64), np.asarray(self._hist_rows, dtype=np.float64).reshape(-1, 7)
+        with self._hist_lock:
+            t, rows = list(self._hist_t), list(self._hist_rows)
+        return np.asarray(t, dtype=np.float64), np.asarray(rows, dtype=np.float64).reshape(-1, 7)
 
     def frame_rate(self) -> float:
         """Cycles per wall-clock second over the last cycles (0 before two cycles)."""
-        if len(self._wall) < 2 or self._wall[-1] <= self._wall[0]:
+        with self._hist_lock:
+            wall = list(self._wall)
+        if len(wall) < 2 or wall[-1] <= wall[0]:
             return 0.0
-        return (len(self._wall) - 1) / (self._wall[-1] - self._wall[0])
+        return (len(wall) - 1) / (wall[-1] - wall[0])
 
     # ----------------------------------------------------------------------------- render
     def update(self, snapshot: Snapshot, frame: Frame | None, *, now: float, force: bool = False,
@@ -246,8 +254,10 @@ class PanelsView:
         self.perf.content = (f"**Rate:** {self.frame_rate():.1f} cycles/s · cycle latency "
                              f"{1000 * snapshot.cycle_latency_s:.1f} ms{cost} · t = {snapshot.t:.1f} s")
 
-    def metrics_due(self, now: float) -> bool:
-        if now - self._last_metrics >= self._opt.metrics_period_s:
+    def metrics_due(self, now: float, *, cost_s: float = 0.0) -> bool:
+        """Time to recompute the metrics? At most every metrics_period_s, and never more than 10 % of
+        the time (a long run's records make each recomputation slower)."""
+        if now - self._last_metrics >= max(self._opt.metrics_period_s, 10.0 * cost_s):
             self._last_metrics = now
             return True
         return False

@@ -9,6 +9,32 @@ slows the agent. Tests and benchmarks call :meth:`Dashboard.update` to render sy
 
 Ground truth (demo mode) comes from ``truth_fn`` called in the runner thread right after the cycle,
 so it matches the snapshot it is drawn with.
+
+What the operator sees (top to bottom of the side panel, then the 3D view):
+
+* **STOP / Resume** - latched stop: zero base command at once (sent to the robot immediately and
+  held by the safety layer until Resume). **Override** - Auto (planner decides) or a forced
+  Track / Search / ActiveMove / Stop; anything but Auto shows a red ``OVERRIDE`` banner.
+* **Action** - the running high-level action and its executor status, the command sent, this
+  cycle's notes (replans, safety clamps); ``STOPPED`` / ``FAILED`` banners.
+* **Context belief b(s)** - bars over Visible / Occluded / Disappearance / Irrecoverable
+  (eq. 22-23), the argmax highlighted. **Theta** - the features of eq. 31 (target seen, bbox
+  overlap, depth drop, human) lit when on.
+* **camera** - the frame (RGB, or depth colour-mapped) with detection boxes: target green, person
+  orange, object grey.
+* **Plots** (last minute, like the paper's fig. 6) - distance camera-target (estimate; truth
+  dashed in the demo), context belief, action (0 Track, 1 Search, 2 ActiveMove).
+* **Metrics so far** - SR, TR, ART (tracker.metrics) over this run; **Rate** - cycles/s, agent
+  cycle latency, the dashboard's own update cost.
+* Folders: **Teleop** (hold a button to drive or turn the base / move the head, release to give
+  control back), **Occlusion markers** (click the floor or type a position to place a sphere/box
+  the tracker uses at once; drag its gizmo; delete), **Simulation** (demo: pause, single step,
+  speed 1x/2x/5x/max, reset, world + scenario switch, show ground truth), **Operator log**.
+* 3D view: world meshes, robot base + head + camera frame, FOV frustum (blue), q* ghost frustum
+  and arrow (green), scored candidate bases (blue = low utility, red = high), particles
+  (coloured by weight, red = heaviest), estimate (magenta), detection points, occluders the
+  tracker uses (orange wireframes), operator markers (orange, with gizmos), true target and
+  people (demo).
 """
 
 from __future__ import annotations
@@ -105,7 +131,7 @@ class Dashboard:
         self.records: list[CycleRecord] = []
         self.renders = 0
         self.last_render_s = 0.0
-        self._metrics_text: str | None = None
+        self._metrics_cost = 0.0
         self._truth_known = (truth_fn is not None or mode == "demo") if with_truth is None else bool(with_truth)
         try:
             server.gui.configure_theme(titlebar_content=None, control_width="large", dark_mode=False)
@@ -169,7 +195,6 @@ class Dashboard:
     def clear_history(self) -> None:
         with self._lock:
             self.records = []
-            self._metrics_text = None
         self.panels.clear_history()
 
     def _set_truth_visible(self, value: bool) -> None:
@@ -222,8 +247,10 @@ class Dashboard:
                 names = frozenset(self.controls.markers)
             self.scene.update(snapshot, frame, truth, operator_names=names)
             metrics_text = None
-            if self.panels.metrics_due(time.perf_counter()) or force:
+            if self.panels.metrics_due(time.perf_counter(), cost_s=self._metrics_cost) or force:
+                t_m = time.perf_counter()
                 metrics_text = self._metrics()
+                self._metrics_cost = time.perf_counter() - t_m
             self.panels.update(snapshot, frame, now=time.perf_counter(), force=force, metrics_text=metrics_text,
                                render_cost_s=self.last_render_s)
         self.last_render_s = time.perf_counter() - t0

@@ -1,7 +1,7 @@
 """``activetrack demo``: the built-in simulator, the agent and the live dashboard in one process.
 
     activetrack demo [--scenario occlusion] [--world lab] [--seed 0] [--port 8080] [--host 127.0.0.1]
-                     [--method despot|pomcp|greedy|passive]
+                     [--method despot|pomcp|greedy|passive] [--log run.mcap]
 
 Prints the dashboard's URL and runs until Ctrl+C. The simulator runs in real time (speed 1x; the
 dashboard switches 2x, 5x, max, pause, single step, reset, world and scenario).
@@ -120,6 +120,9 @@ class DemoApp:
     def agent(self) -> Any:
         return self.runner.agent
 
+    log: Any = None
+    """The run log writer (``--log``), or None."""
+
     def start(self) -> None:
         self.dashboard.attach()
         self.runner.start()
@@ -128,14 +131,18 @@ class DemoApp:
         self.runner.stop()
         self.dashboard.close()
         self.server.stop()
+        if self.log is not None:
+            self.log.close()
 
 
 def build_demo(*, scenario: str = "occlusion", world: str | None = None, seed: int = 0, host: str = "127.0.0.1",
                port: int = 8080, method: str | None = None, config: TrackerConfig | None = None,
-               realtime: bool = True, start: bool = True, options: Any = None) -> DemoApp:
+               realtime: bool = True, start: bool = True, options: Any = None,
+               log_path: str | None = None) -> DemoApp:
     """Build (and by default start) the simulator, agent, runner and dashboard.
 
     ``options`` is a :class:`webui.dashboard.DashboardOptions` (display rates); defaults if None.
+    ``log_path`` records the run (every cycle, ground truth, operator events) for ``activetrack replay``.
     """
     import viser
 
@@ -163,9 +170,31 @@ def build_demo(*, scenario: str = "occlusion", world: str | None = None, seed: i
     simulation.dashboard = dashboard
     app = DemoApp(server=server, runner=runner, dashboard=dashboard, simulation=simulation,
                   url=f"http://{host}:{server.get_port()}")
+    if log_path:
+        app.log = _attach_run_log(runner, log_path, config, truth, {
+            "world": sim.world.name, "scenario": sim.scenario.name, "seed": str(seed), "method": str(agent.method)})
     if start:
         app.start()
     return app
+
+
+def _attach_run_log(runner: Any, path: str, config: TrackerConfig, truth: Any, metadata: dict[str, str]) -> Any:
+    """Log every cycle (and each agent's new operator events) to an MCAP run log."""
+    from hsr_bridge.runlog import RunLogWriter
+
+    writer = RunLogWriter(path, config=config, metadata=metadata)
+    seen: dict[int, int] = {}
+
+    def listener(snapshot: Any, frame: Any) -> None:
+        writer.write_cycle(snapshot, frame, truth())
+        agent = runner.agent
+        events = list(getattr(agent, "operator_log", ()))
+        for ev in events[seen.get(id(agent), 0):]:
+            writer.write_operator_event(ev.t, ev.kind, ev.detail, wall_time=ev.wall_time)
+        seen[id(agent)] = len(events)
+
+    runner.add_listener(listener)
+    return writer
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -178,6 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("despot", "pomcp", "greedy", "passive"), default=None,
                    help="decision method (default: the config's, despot)")
     p.add_argument("--config", default=None, help="TOML configuration file (default: paper defaults)")
+    p.add_argument("--log", default=None, metavar="RUN.mcap", help="record the run for `activetrack replay`")
     p.add_argument("--exit-after", type=float, default=None, metavar="S", help="quit after S seconds (smoke tests)")
     return p
 
@@ -185,15 +215,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(list(argv) if argv is not None else None)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("websockets").setLevel(logging.WARNING)
     config = TrackerConfig.load(args.config) if args.config else TrackerConfig()
     try:
         app = build_demo(scenario=args.scenario, world=args.world, seed=args.seed, host=args.host, port=args.port,
-                         method=args.method, config=config)
+                         method=args.method, config=config, log_path=args.log)
     except (ValueError, FileNotFoundError) as err:
         print(f"activetrack demo: {err}", file=sys.stderr)
         return 2
     print(f"activetrack demo: dashboard at {app.url}  (scenario {args.scenario}, seed {args.seed}; Ctrl+C to quit)",
           flush=True)
+    if args.log:
+        print(f"activetrack demo: recording to {args.log} (play back with `activetrack replay {args.log}`)", flush=True)
     t0 = time.monotonic()
     try:
         while args.exit_after is None or time.monotonic() - t0 < args.exit_after:
