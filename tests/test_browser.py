@@ -77,13 +77,13 @@ def open_page(browser, url: str, *, width: int = 900, height: int = 650):
     # Software WebGL on a small machine: keep pages small except the one for the screenshot.
     page = browser.new_page(viewport={"width": width, "height": height})
     page.goto(url)
-    page.wait_for_function("!document.body.innerText.includes('Connecting')", timeout=60_000)
+    page.wait_for_function("!document.body.innerText.includes('Connecting')", timeout=60_000, polling=100)
     return page
 
 
 def wait_node(page, name: str) -> None:
     page.wait_for_function(f"window.__viserMutable && window.__viserMutable.nodeRefFromName[{name!r}] !== undefined",
-                           timeout=60_000)
+                           timeout=60_000, polling=100)
 
 
 def choose_override(page, label: str) -> None:
@@ -108,7 +108,7 @@ def test_page_connects_and_shows_particles_and_frustums(demo, page, tmp_path_fac
         """() => { let best = 0; const root = window.__viserMutable.nodeRefFromName['/belief/particles'];
                    root.traverse(o => { const p = o.geometry && o.geometry.attributes && o.geometry.attributes.position;
                                         if (p) best = Math.max(best, p.count); });
-                   return best >= 2 ? best : 0; }""", timeout=30_000).json_value()
+                   return best >= 2 ? best : 0; }""", timeout=30_000, polling=100).json_value()
     assert n_points == demo.agent.config.particles.num_particles
     assert "Context belief" in page.inner_text("body")
     # Run at max speed until the scenario's box hides the target and the belief says Occluded, and pause
@@ -131,7 +131,8 @@ def test_page_connects_and_shows_particles_and_frustums(demo, page, tmp_path_fac
         page.set_viewport_size({"width": 1400, "height": 900})
         hide = page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
         frame = demo.agent.last_snapshot.t
-        page.wait_for_function("document.body.innerText.includes('t = %.1f s')" % frame, timeout=60_000)
+        page.wait_for_function("document.body.innerText.includes('t = %.1f s')" % frame,
+                               timeout=60_000, polling=100)
         time.sleep(1.0)
         shot = artifacts_dir(tmp_path_factory) / "dashboard_occlusion.png"
         page.screenshot(path=str(shot))
@@ -150,10 +151,10 @@ def test_active_move_override_changes_the_agents_action(demo, page):
     choose_override(page, "ActiveMove")
     wait_until(lambda: (s := demo.agent.last_snapshot).override == "active_move" and s.action == Action.ACTIVE_MOVE,
                60, "the agent to run ActiveMove")
-    page.wait_for_function("document.body.innerText.includes('OVERRIDE: ACTIVE_MOVE')", timeout=60_000)
+    page.wait_for_function("document.body.innerText.includes('OVERRIDE: ACTIVE_MOVE')", timeout=60_000, polling=100)
     choose_override(page, "Auto")
     wait_until(lambda: demo.agent.last_snapshot.override == "auto", 60, "override auto")
-    page.wait_for_function("!document.body.innerText.includes('OVERRIDE: ACTIVE_MOVE')", timeout=60_000)
+    page.wait_for_function("!document.body.innerText.includes('OVERRIDE: ACTIVE_MOVE')", timeout=60_000, polling=100)
     kinds = [(e.kind, e.detail) for e in demo.agent.operator_log]
     assert ("override", "active_move") in kinds and ("override", "auto") in kinds
 
@@ -175,7 +176,7 @@ def test_stop_button_zeroes_the_command_and_resume_releases(demo, page):
         wait_until(lambda: len(sent) >= n + 5, 60, "five more cycles")
         assert all(c.is_base_zero for c in sent[n:])
         assert np.allclose(robot.robot.v_goal, 0.0)   # the simulated base was told to stand still
-        page.wait_for_function("document.body.innerText.includes('STOPPED')", timeout=60_000)
+        page.wait_for_function("document.body.innerText.includes('STOPPED')", timeout=60_000, polling=100)
         page.get_by_role("button", name="Resume", exact=True).click(force=True, no_wait_after=True)
         wait_until(lambda: not demo.agent.last_snapshot.stopped, 60, "resume")
     finally:
@@ -190,7 +191,7 @@ def test_marker_outside_the_world_is_refused_with_a_notification(demo, page):
     x_field.press("Enter")
     wait_until(lambda: demo.dashboard.controls.marker_xy.value[0] == x1 + 10.0, 60, "the position field")
     page.get_by_role("button", name="Place marker", exact=True).click(force=True, no_wait_after=True)
-    page.wait_for_function("document.body.innerText.includes('outside the world')", timeout=60_000)
+    page.wait_for_function("document.body.innerText.includes('outside the world')", timeout=60_000, polling=100)
     assert demo.agent.occluders == ()
     assert demo.runner.last_error is None and demo.runner._thread.is_alive()
 
@@ -202,8 +203,8 @@ def test_an_action_in_a_second_browser_shows_in_the_first(demo, browser, page):
     other.get_by_role("button", name="STOP", exact=True).click(force=True, no_wait_after=True)
     wait_until(lambda: demo.agent.last_snapshot.stopped, 60, "the latched stop")
     for p in (other, page):
-        p.wait_for_function("document.body.innerText.includes('STOPPED')", timeout=60_000)
+        p.wait_for_function("document.body.innerText.includes('STOPPED')", timeout=60_000, polling=100)
     other.get_by_role("button", name="Resume", exact=True).click(force=True, no_wait_after=True)
     wait_until(lambda: not demo.agent.last_snapshot.stopped, 60, "resume")
-    page.wait_for_function("!document.body.innerText.includes('STOPPED')", timeout=60_000)
+    page.wait_for_function("!document.body.innerText.includes('STOPPED')", timeout=60_000, polling=100)
     other.close()

@@ -437,8 +437,10 @@ def test_demo_run_controls_pause_speed_and_switch_world(demo_app):
     assert app.runner.paused
     c.pause.value = False
     assert not app.runner.paused
-    cycles = app.runner.cycles
+    app.runner.paused = True                               # (not via the box: no log entry)
     app.runner.start()
+    time.sleep(0.1)
+    cycles = app.runner.cycles
     c.step_button.value = True                             # Single step: pauses, runs exactly one cycle
     assert c.pause.value and app.runner.paused
     deadline = time.monotonic() + 5

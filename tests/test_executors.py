@@ -139,7 +139,8 @@ def test_active_move_statuses_on_a_scripted_sequence():
 
 def test_search_without_person_turns_at_scan_rate_with_level_sweeping_head():
     cfg = TrackerConfig().replace(executor__search_scan_rate=0.3, executor__search_pan_amplitude=1.2,
-                                  executor__search_sweep_period_s=6.0)
+                                  executor__search_sweep_period_s=6.0, executor__search_look_first_s=0.0,
+                                  executor__search_scan_tilt=0.0)
     ex = SearchExecutor(cfg)
     ex.start(0.0, inp(0.0, np.zeros(5)))
     cmd, status = ex.step(inp(1.5, np.array([0.0, 0.0, 0.7, 0.0, 0.0])))  # a quarter period
@@ -147,12 +148,29 @@ def test_search_without_person_turns_at_scan_rate_with_level_sweeping_head():
     assert cmd.tilt == 0.0 and cmd.pan == pytest.approx(1.2)
     assert status == "running"
     # the default scan rate (0.6) exceeds the HSR's 0.5 rad/s: clamped
-    cmd, _ = SearchExecutor(CFG).step(inp(0.0, np.zeros(5)))
-    assert cmd.wz == pytest.approx(min(CFG.executor.search_scan_rate, CFG.limits.base_angular_velocity))
+    cmd, _ = SearchExecutor(cfg.replace(executor__search_scan_rate=0.6)).step(inp(0.0, np.zeros(5)))
+    assert cmd.wz == pytest.approx(CFG.limits.base_angular_velocity)
+
+
+def test_search_first_looks_at_the_estimate_then_scans_tilted_down():
+    ex = SearchExecutor(CFG)
+    estimate = np.array([0.5, 1.5, 0.12])  # whisked to the left, on the floor
+    q = np.array([0.3, 0.0, 0.0, 0.0, 0.0])
+    ex.start(0.0, inp(0.0, q, estimate=estimate))
+    cmd, _ = ex.step(inp(0.5, q, estimate=estimate))
+    assert (cmd.vx, cmd.vy, cmd.wz) == (0.0, 0.0, 0.0)
+    q2 = np.array([*q[:3], cmd.pan, cmd.tilt])
+    intr = CameraIntrinsics.from_fov(640, 480)
+    u, v, _ = project(world_to_camera(estimate[None], camera_pose(q2, CFG.head)), intr)
+    assert abs(u[0] - intr.cx) < 0.05 and abs(v[0] - intr.cy) < 0.05
+    cmd, _ = ex.step(inp(CFG.executor.search_look_first_s + 0.01, q, estimate=estimate))
+    assert cmd.wz == pytest.approx(CFG.executor.search_scan_rate)
+    assert cmd.tilt == pytest.approx(CFG.executor.search_scan_tilt)
 
 
 def test_search_with_a_person_drives_toward_them_and_looks_down_around_them():
-    cfg = TrackerConfig().replace(executor__base_gain=0.05, executor__search_person_distance=1.0)
+    cfg = TrackerConfig().replace(executor__base_gain=0.05, executor__search_person_distance=1.0,
+                                  executor__search_look_first_s=0.0)
     theta = 0.3
     q = np.array([0.0, 0.0, theta, 0.0, 0.0])
     person = np.array([3.0, 0.0, 1.0])

@@ -15,7 +15,6 @@ import tomllib
 from types import SimpleNamespace as NS
 
 import numpy as np
-import pytest
 import tomli_w
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st

@@ -139,7 +139,7 @@ def test_out_of_fov_whisks_the_target_around_the_robot():
     b0 = math.atan2(before[1] - robot[1], before[0] - robot[0])
     b1 = math.atan2(after[1] - robot[1], after[0] - robot[0])
     sweep = abs(math.degrees(math.remainder(b1 - b0, 2 * math.pi)))
-    assert 60.0 - 1e-6 <= sweep <= 120.0 + 1e-6
+    assert 100.0 - 1e-6 <= sweep <= 160.0 + 1e-6  # the file's angle_deg range
     d0, d1 = np.hypot(*(before[:2] - robot)), np.hypot(*(after[:2] - robot))
     assert abs(d1 - d0) <= 0.2 + 1e-6
     # the head never moved: the target is now out of the field of view

@@ -30,7 +30,7 @@ from .config import TrackerConfig
 from .context import ContextEstimator
 from .executors import Executor, ExecutorInput, make_executor
 from .features import FeatureExtractor, Features
-from .information import information_gain
+from .information import information_gain, visible_mass
 from .kinematics import camera_pose, camera_poses, look_at_angles
 from .motion import MotionContext
 from .particles import ParticleFilter
@@ -474,7 +474,11 @@ class TrackerAgent:
         if features.target_point is not None:
             target_distance = float(np.linalg.norm(np.asarray(features.target_point) - pose[:3, 3]))
         # (passive keeps the belief as an observer only: its motion model stays Visible.)
-        self.context.step(theta, self._action, completed, target_distance=target_distance)
+        # Share of the belief this view could see (eq. 13's f(q), occlusion aware): a miss says
+        # little about Visible when the target is believed outside the view.
+        in_view = float(visible_mass(pf.belief, pose, frame.intrinsics, cfg.sensor, self._all_occluders()))
+        self.context.step(theta, self._action, completed, target_distance=target_distance,
+                          in_view=None if features.target else float(np.clip(in_view, cfg.context.min_in_view, 1.0)))
 
         # 3. particles: predict with the context mixture (eq. 3-6), update with eq. 13.
         self._update_velocity(features, frame.t)

@@ -284,6 +284,10 @@ class ContextConfig(_Section):
         metadata=_range(0.0, 1.0),
     )
     """T(s, ActiveMove, s'): a move to q* is what recovers an Occlusion."""
+    min_in_view: float = field(default=0.8, metadata=_range(0.0, 1.0))
+    """Lower bound of the in-view share m used by the observation model (see
+    ContextModel.observation_likelihood): even with the belief outside the view a miss counts a
+    little against Visible, so that the belief cannot stay Visible while nothing is found."""
     initial_belief: tuple[float, float, float, float] = field(default=(0.97, 0.01, 0.019, 0.001), metadata=_range(0.0, 1.0))
     """b_0 over (V, O, D, I) at start: the target is in view. Irrecoverable starts far below
     Disappearance, since no feature tells them apart (see observation_table)."""
@@ -389,6 +393,10 @@ class ExecutorConfig(_Section):
     """An action that has not succeeded after this long reports failure."""
     search_scan_rate: float = field(default=0.4, metadata=_range(0.0))
     """Yaw rate (rad/s) of the base while scanning for people (below limits.base_angular_velocity)."""
+    search_look_first_s: float = field(default=1.5, metadata=_range(0.0))
+    """Search first looks at the estimate this long before it scans."""
+    search_scan_tilt: float = field(default=-0.3, metadata=_range(-1.57, 0.52))
+    """Head tilt (rad) while scanning: slightly down, so that the floor beyond ~1 m is in view."""
     search_pan_amplitude: float = field(default=1.2, metadata=_range(0.0, 3.2))
     """Half-width (rad) of the head pan sweep while Search scans with no person known."""
     search_sweep_period_s: float = field(default=6.0, metadata=_range(0.0, lo_open=True))

@@ -80,7 +80,7 @@ class ContextModel:
         """xi(d) of eq. 32 with beta = sensor.depth_slope and d_max = sensor.d_max."""
         return _depth_coefficient(d, self.sensor.depth_slope, self.sensor.d_max)
 
-    def observation_likelihood(self, theta, *, target_distance: float | None = None) -> np.ndarray:
+    def observation_likelihood(self, theta, *, target_distance: float | None = None, in_view: float | None = None) -> np.ndarray:
         """p(Theta | s) = prod_i p(theta_i | s) for each state s (after eq. 31).
 
         Args:
@@ -88,6 +88,11 @@ class ContextModel:
                 normally, fractional values interpolate linearly between the two outcomes.
             target_distance: camera-target distance d; when given, p(theta_Target = 1 | Visible) is
                 multiplied by xi(d) of eq. 32.
+            in_view: share m of the target belief inside the current field of view (occlusion
+                aware). As in the sensor model of eq. 13, a Visible target is detected with the
+                table's probability only if it is in f(q); outside it detections come at the
+                false-detection rate of the other states: p(theta_Target=1 | V) = m p_V + (1 - m) p_O.
+                So a miss while the belief lies outside the view is no evidence against Visible.
 
         Returns:
             (..., 4) likelihood per state (V, O, D, I).
@@ -109,6 +114,12 @@ class ContextModel:
                 raise InvalidInputError(f"context features: target_distance must be a finite distance >= 0, got {target_distance!r}")
             p1 = p1.copy()
             p1[0, Context.VISIBLE] *= float(self.depth_coefficient(float(target_distance)))
+        if in_view is not None:
+            if not (isinstance(in_view, (int, float, np.floating, np.integer)) and 0.0 <= in_view <= 1.0):
+                raise InvalidInputError(f"context features: in_view must be a fraction in [0, 1], got {in_view!r}")
+            p1 = p1.copy()
+            m = float(in_view)
+            p1[0, Context.VISIBLE] = m * p1[0, Context.VISIBLE] + (1.0 - m) * p1[0, Context.OCCLUDED]
         # p(theta_i | s) = theta_i p1[i, s] + (1 - theta_i) (1 - p1[i, s]); product over features i.
         per_feature = th[..., :, None] * p1 + (1.0 - th[..., :, None]) * (1.0 - p1)
         return np.prod(per_feature, axis=-2)
@@ -132,7 +143,7 @@ class ContextModel:
         out = b @ t
         return out / out.sum()
 
-    def update(self, belief, theta, *, target_distance: float | None = None) -> np.ndarray:
+    def update(self, belief, theta, *, target_distance: float | None = None, in_view: float | None = None) -> np.ndarray:
         """Correction of eq. 23: b(s) = eta p(Theta | s) b'(s), then floored at cfg.belief_floor.
 
         Entries below the floor are raised to it and the others rescaled so that the sum stays 1;
@@ -143,7 +154,7 @@ class ContextModel:
         """
         b = _check_belief(belief)
         b = b / b.sum()
-        lik = self.observation_likelihood(theta, target_distance=target_distance)
+        lik = self.observation_likelihood(theta, target_distance=target_distance, in_view=in_view)
         if lik.shape != (NUM_CONTEXTS,):
             raise InvalidInputError(f"context features: expected one feature vector of 4, got shape {np.shape(theta)}")
         post = lik * b
@@ -217,12 +228,13 @@ class ContextEstimator:
     def reset(self) -> None:
         self._belief = self.initial_belief()
 
-    def step(self, theta, action: Action | None, completed: bool, target_distance: float | None = None) -> np.ndarray:
+    def step(self, theta, action: Action | None, completed: bool, target_distance: float | None = None,
+             in_view: float | None = None) -> np.ndarray:
         """Predict with the running action (eq. 22, 27), correct with Theta (eq. 23); returns the new belief.
 
         On InvalidInputError the belief is left unchanged.
         """
         predicted = self.model.predict(self._belief, action, completed=completed)
-        updated = self.model.update(predicted, theta, target_distance=target_distance)
+        updated = self.model.update(predicted, theta, target_distance=target_distance, in_view=in_view)
         self._belief = updated
         return updated.copy()

@@ -300,8 +300,10 @@ class ActiveMoveExecutor(Executor):
 class SearchExecutor(Executor):
     """Search: look for the people who may have taken the target (paper 3.3.2).
 
-    No person known: the base turns at search_scan_rate (within the angular limit) with the head level
-    (tilt 0), the pan sweeping sinusoidally. Once a person is seen (inp.people non-empty; the nearest is
+    No person known: first the head looks at the estimate for search_look_first_s (after a quick move
+    the belief is often right); then the base turns at search_scan_rate (within the angular limit) with
+    the head at search_scan_tilt (slightly down, so that the floor near the robot is in view), the pan
+    sweeping sinusoidally. Once a person is seen (inp.people non-empty; the nearest is
     remembered for the rest of the action and refreshed whenever people are seen): drive to the point at
     search_person_distance from that person on the robot's side, turning to face them, and sweep the
     head around them between floor and table heights. "succeeded" after success_frames consecutive
@@ -346,10 +348,14 @@ class SearchExecutor(Executor):
         else:
             status = "running"
 
-        phase = 2.0 * math.pi * tau / tu.search_sweep_period_s
+        if self._person is None and tau < ex.search_look_first_s:
+            # The belief's own best guess first: a quick move leaves the estimate close to the target.
+            pan, tilt, _ = self.head_goal(q, inp.estimate)
+            return Command(pan=pan, tilt=tilt), status
+        phase = 2.0 * math.pi * (tau - ex.search_look_first_s) / tu.search_sweep_period_s
         if self._person is None:
             vx, vy, wz = self.clamp_twist(0.0, 0.0, ex.search_scan_rate)
-            pan, tilt = self.clamp_head(tu.search_pan_amplitude * math.sin(phase), 0.0)
+            pan, tilt = self.clamp_head(tu.search_pan_amplitude * math.sin(phase), ex.search_scan_tilt)
             return Command(vx=vx, vy=vy, wz=wz, pan=pan, tilt=tilt), status
 
         person = self._person

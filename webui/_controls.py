@@ -51,6 +51,8 @@ class ControlOptions:
     """Rate of the browser's hold callbacks."""
     release_after_s: float = 0.35
     """Teleop is released this long after the last hold callback (the button was let go)."""
+    drag_period_s: float = 0.2
+    """While a marker is dragged, its new position goes to the agent at most this often (and at release)."""
     marker_radius: float = 0.3
     """Default sphere radius / half box edge (m) of a new marker."""
     marker_height: float = 0.6
@@ -111,6 +113,7 @@ class ControlsView:
         self.refusals: list[str] = []
         self.markers: dict[str, tuple[Any, Any]] = {}  # name -> (transform controls, shape)
         self._marker_centers: dict[str, tuple[float, float, float]] = {}
+        self._last_drag: dict[str, float] = {}
         self._syncing = False
         self._on_truth_toggle = on_truth_toggle
         self._built = False
@@ -364,6 +367,10 @@ class ControlsView:
                 return
             pos = tuple(float(v) for v in event.target.position)
             phase = getattr(event, "phase", "end")
+            now = time.monotonic()
+            if phase != "end" and now - self._last_drag.get(name, -1e9) < self._opt.drag_period_s:
+                return  # while dragging, hand the agent a new position a few times a second
+            self._last_drag[name] = now
             try:
                 self.agent.move_occluder(name, pos)
                 with self._lock:
@@ -419,7 +426,7 @@ class ControlsView:
     def render_log(self, limit: int = 8) -> None:
         """Show the last operator actions (agent's log and the run controls')."""
         rows: list[tuple[float, str, str]] = []
-        for ev in list(getattr(self.agent, "operator_log", []))[-limit:]:
+        for ev in getattr(self.agent, "operator_log", [])[-limit:]:
             rows.append((float(getattr(ev, "wall_time", getattr(ev, "t", 0.0))), ev.kind, ev.detail))
         with self._lock:
             rows.extend(self.operator_log[-limit:])

@@ -144,10 +144,8 @@ class SceneView:
         self._scene = scene
         self._config = config
         self._opt = options
-        cam = config.camera
         self._fov = float(np.radians(config.sensor.fov_vertical_deg))
         self._aspect = float(np.tan(np.radians(config.sensor.fov_horizontal_deg) / 2) / np.tan(self._fov / 2))
-        self._aspect_px = cam.width / cam.height
         self.world_nodes: list[Any] = []
         self.truth_enabled = show_truth
         self._truth_visible = show_truth
@@ -207,17 +205,16 @@ class SceneView:
                                            section_size=1.0, position=((x0 + x1) / 2, (y0 + y1) / 2, 0.001)))
         if meshes:
             for i, (name, mesh, color) in enumerate(meshes):
-                mesh = mesh.copy()
-                try:
-                    mesh.visual.face_colors = np.array([*color[:3], 255], dtype=np.uint8)
-                except Exception:  # pragma: no cover - exotic visuals
-                    pass
                 name = str(name)
                 safe = "".join(c if c.isalnum() or c in "_-" else "_" for c in name) or f"mesh{i}"
                 center = np.asarray(mesh.bounds, dtype=np.float64).mean(axis=0)
                 is_truth = name == "target" or name.startswith("person/")
                 node = f"/truth/{safe}" if is_truth else f"/world/{safe}"
-                h = s.add_mesh_trimesh(node, mesh, visible=not is_truth or self._truth_visible)
+                # A plain coloured mesh (matte, flat shaded): lighter in the browser than a GLB.
+                h = s.add_mesh_simple(node, np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.uint32),
+                                      color=tuple(int(c) for c in color[:3]), flat_shading=True,
+                                      cast_shadow=False, receive_shadow=False,
+                                      visible=not is_truth or self._truth_visible)
                 self.world_nodes.append(h)
                 if name.startswith("movable/"):
                     self._movables.append((h, center))

@@ -72,6 +72,9 @@ class DashboardOptions:
     """The render thread applies at most this many cycles a second to the browser (newest wins)."""
     shadows: bool = False
     """Shadow maps in the browser (costly with software WebGL; off by default)."""
+    environment_map: bool = False
+    """Image-based lighting in the browser; off by default: with software WebGL it costs several
+    times the frame time of plain lights (measured: 5 vs 12+ frames/s while cycles stream in)."""
     scene: SceneOptions = field(default_factory=SceneOptions)
     panels: PanelOptions = field(default_factory=PanelOptions)
     controls: ControlOptions = field(default_factory=ControlOptions)
@@ -139,6 +142,9 @@ class Dashboard:
             pass
         server.scene.set_up_direction("+z")  # REP-103: z up
         server.scene.configure_default_lights(enabled=True, cast_shadow=options.shadows)
+        if not options.environment_map:
+            server.scene.configure_environment_map(None)
+            server.scene.add_light_ambient("/lights/ambient", intensity=1.2)
         self.title = server.gui.add_markdown(f"## {title}")
         self.scene = SceneView(server.scene, config, world_map=world_map, meshes=meshes,
                                show_truth=mode in ("demo", "replay") and self._truth_known, options=options.scene)
