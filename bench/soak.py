@@ -89,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup-s", type=float, default=60.0, help="simulated seconds before the start memory is taken")
     p.add_argument("--max-growth", type=float, default=0.10, help="allowed relative RSS growth")
     p.add_argument("--log", type=Path, default=None, help="also write a run log (MCAP) to this file")
+    p.add_argument("--tracemalloc", action="store_true",
+                   help="also trace Python allocations from the warm-up on (slow) and print the largest growth")
     args = p.parse_args(argv)
 
     from hsr_bridge.sim import SimulatedHSR
@@ -131,6 +133,11 @@ def main(argv: list[str] | None = None) -> int:
         if rss_warm is None and elapsed >= args.warmup_s:
             settle()
             rss_warm, heap_warm = rss_bytes(), heap_in_use()
+            if args.tracemalloc:
+                import tracemalloc
+
+                tracemalloc.start(8)
+                trace0 = tracemalloc.take_snapshot()
         if elapsed >= next_report:
             settle()
             heap = heap_in_use()
@@ -168,6 +175,15 @@ def main(argv: list[str] | None = None) -> int:
     if lat.size:
         print(f"largest cycle latency:   {lat.max() * 1e3:.1f} ms agent step, {cw.max() * 1e3:.1f} ms with simulator "
               f"(p99 {np.percentile(lat, 99) * 1e3:.1f} ms, median {np.median(lat) * 1e3:.1f} ms)")
+    if args.tracemalloc and rss_warm is not None:
+        import tracemalloc
+
+        trace1 = tracemalloc.take_snapshot()
+        diff = trace1.compare_to(trace0, "traceback")
+        total = sum(d.size_diff for d in diff)
+        print(f"Python allocations:      {total / 2**20:+.2f} MiB live since the warm-up; largest growth:")
+        for d in diff[:5]:
+            print(f"    {d.size_diff / 1024:+8.1f} KiB  {d.count_diff:+6d} blocks  {d.traceback[-1]}")
     ok = growth <= args.max_growth
     print(f"memory growth {'within' if ok else 'ABOVE'} {100 * args.max_growth:.0f} %: {'PASS' if ok else 'FAIL'}")
     return 0 if ok else 1

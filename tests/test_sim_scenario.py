@@ -74,8 +74,29 @@ def test_same_seed_gives_identical_frames_and_another_seed_does_not():
     assert all(x.detections == y.detections and np.array_equal(x.depth, y.depth, equal_nan=True) for x, y in zip(again, first))
 
 
-def test_a_person_picking_up_the_target_moves_it():
-    sim = SimulatedHSR(None, "disappearance", CFG, seed=3)
+CARRY_AWAY = """
+name = "carry_away"
+world = "lab"
+duration_s = 90.0
+[start]
+people_jitter_m = 0.3
+[[events]]
+name = "take"
+when = { tracking_for_s = { uniform = [4.0, 6.0] }, max_wait_s = 20.0 }
+do = "carry_away"
+person = "alice"
+distance_m = { uniform = [2.0, 4.0] }
+away_from_view = true
+speed_mps = { uniform = [0.7, 1.0] }
+pickup_s = 1.0
+putdown_s = 1.0
+"""
+
+
+def test_a_person_picking_up_the_target_moves_it(tmp_path):
+    path = tmp_path / "carry_away.toml"
+    path.write_text(CARRY_AWAY)
+    sim = SimulatedHSR(None, load_scenario(path), CFG, seed=3)
     start = sim.state.target_center.copy()
     assert run_until(sim, lambda s: s.carrier is not None, 30.0)
     gt = sim.ground_truth()
@@ -148,8 +169,9 @@ def test_out_of_fov_whisks_the_target_around_the_robot():
     assert sim.ground_truth().target_status == "out_of_fov"
     fired = [t for t, m in sim.events_log if "fires" in m][0]
     done = [t for t, m in sim.events_log if "done" in m][0]
-    # about 1 m/s along the arc
-    assert (done - fired) == pytest.approx(d0 * math.radians(sweep), rel=0.6)
+    # at most the file's 4 m/s along the arc, and faster than the head can follow (1 rad/s)
+    assert d0 * math.radians(sweep) / (done - fired) <= 4.0 + 1e-6
+    assert math.radians(sweep) / (done - fired) > CFG.limits.head_velocity
 
 
 def test_tracking_trigger_waits_for_the_target_to_be_seen():

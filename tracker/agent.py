@@ -131,6 +131,7 @@ class TrackerAgent:
         self._prev_command = Command()
         self._prev_context: Context | None = None
         self._held_detections: list[np.ndarray] = []
+        self._people_occluders: tuple[BoxOccluder, ...] = ()
         self.last_snapshot: Snapshot | None = None
 
     # ------------------------------------------------------- operator inputs
@@ -153,6 +154,10 @@ class TrackerAgent:
 
         with self._lock:
             self._pending.append(apply)
+
+    def log_operator_event(self, kind: str, detail: str = "") -> None:
+        """Record an operator action that is not an agent input (pause, speed, world switch)."""
+        self._queue(kind, detail, lambda: None)
 
     def _validate_marker(self, occluder: Occluder) -> None:
         center = np.asarray(occluder.center, dtype=np.float64)
@@ -357,9 +362,17 @@ class TrackerAgent:
             positions[inside, 2] = hi[2] + lift
 
     def _all_occluders(self) -> tuple[Occluder, ...]:
+        """World obstacles, then operator markers, then occluders found by the features and the
+        people seen this cycle (a person hides what stands behind them)."""
         with self._lock:
             markers = tuple(self._markers.values())
-        return tuple(self.world.obstacles) + markers + tuple(self._estimated_occluders)
+        return tuple(self.world.obstacles) + markers + tuple(self._estimated_occluders) + self._people_occluders
+
+    def _set_people_occluders(self, people: np.ndarray) -> None:
+        r, h = self.config.agent.person_radius, self.config.agent.person_height
+        self._people_occluders = tuple(
+            BoxOccluder(center=(float(p[0]), float(p[1]), h / 2), size=(2 * r, 2 * r, h), name="person") for p in people
+        )
 
     def _update_velocity(self, features: Features, t: float) -> None:
         a = self.config.agent.velocity_smoothing
@@ -458,6 +471,7 @@ class TrackerAgent:
         # 1. features (eq. 28-31); bad detections/depth are dropped with a reason.
         features = self._gate_target(self.features.extract(frame))
         events.extend(features.rejected)
+        self._set_people_occluders(np.asarray(features.people, dtype=np.float64).reshape(-1, 3))
         theta = features.as_array()
         pf = self._ensure_filter(frame, features)
         pose = camera_pose(q, cfg.head)
@@ -486,8 +500,8 @@ class TrackerAgent:
             self._velocity *= cfg.motion.velocity_decay ** dt
         self._track_estimated_occluders(features)
         occluders = self._all_occluders()
-        # x_occ of eq. 36: operator markers and occluders found by the features, not walls.
-        occluder_points = [np.asarray(o.center) for o in occluders[len(self.world.obstacles):]]
+        # x_occ of eq. 36: operator markers and occluders found by the features (not walls, not people).
+        occluder_points = [np.asarray(o.center) for o in occluders[len(self.world.obstacles):] if o.name != "person"]
         mctx = MotionContext(
             velocity=self._velocity.copy(),
             occluder_points=np.array(occluder_points).reshape(-1, 3),

@@ -169,7 +169,17 @@ class ParticleFilterConfig(_Section):
     resampling: Literal["residual", "systematic"] = "residual"
     """Resampling scheme; the paper uses the residual method."""
     injection_fraction: float = field(default=0.01, metadata=_range(0.0, 0.5))
-    """Share of particles redrawn from the context prior at each resampling, against degeneracy."""
+    """Share of particles redrawn around the estimate at each resampling, against degeneracy."""
+    injection_variance: float = field(default=0.25, metadata=_range(0.0))
+    """Injected particles come from N(estimate, Cov + injection_variance I) (m^2; the detection variance)."""
+    relock_gate_sigmas: float = field(default=4.0, metadata=_range(0.0, lo_open=True))
+    """A hit is 'far from the particles' when too few lie within this many detection standard
+    deviations of it (4: a true detection falls outside with probability 0.1 %)..."""
+    relock_min_fraction: float = field(default=0.01, metadata=_range(0.0, 1.0))
+    """... too few meaning fewer than this share of N (at least one particle)."""
+    relock_fraction: float = field(default=0.95, metadata=_range(0.0, 1.0))
+    """Share of particles re-seeded from N(z, Sigma I) around such a detection; the rest are
+    resampled from the updated belief."""
 
 
 @dataclass(frozen=True)
@@ -337,6 +347,12 @@ class PlannerConfig(_Section):
     """Wall-clock budget of one decision."""
     max_trials: int = field(default=0, metadata=_range(0))
     """If > 0, stop after this many trials (deterministic); 0 means time budget only."""
+    rollout_depth: int = field(default=3, metadata=_range(0, 1000))
+    """Default-policy rollouts run this many steps, then add the exact value of repeating one
+    fixed action (still a valid lower bound); 0 rolls out to depth D. Short rollouts buy many
+    more trials within the budget."""
+    search_budget_share: float = field(default=0.97, metadata=_range(0.0, 1.0, lo_open=True))
+    """Share of time_budget_s given to the tree search; the rest covers sampling and the result."""
     grid_resolution: float = field(default=0.5, metadata=_range(0.05))
     """Cell size (m) of the 2D grid of robot and target cells in the context POMDP states."""
     pomcp_exploration: float = field(default=10.0, metadata=_range(0.0))
@@ -500,6 +516,10 @@ class AgentConfig(_Section):
     """Held-back detections within this distance (m) of each other count as consistent."""
     estimate_depth_window_px: int = field(default=2, metadata=_range(0, 50))
     """Half-size (px) of the depth window read at the estimate's pixel for the occlusion evidence."""
+    person_radius: float = field(default=0.2, metadata=_range(0.0, lo_open=True))
+    """A detected person hides what is behind a box this wide (half-width, m) ..."""
+    person_height: float = field(default=1.6, metadata=_range(0.0, lo_open=True))
+    """... and this tall (m)."""
     marker_min_robot_distance: float = field(default=0.35, metadata=_range(0.0))
     """An operator's occlusion marker must keep this far (m) from the robot's base centre."""
 

@@ -19,17 +19,12 @@ from __future__ import annotations
 import numpy as np
 
 from .config import ContextConfig, SensorConfig
+from .sensor import depth_coefficient
 from .types import Action, Context, InvalidInputError
 
 __all__ = ["ContextModel", "ContextEstimator"]
 
 NUM_CONTEXTS = len(Context)
-
-
-def _depth_coefficient(d: float | np.ndarray, beta: float, d_max: float) -> np.ndarray:
-    """xi(d) = 1 / (1 + exp(beta (d - d_max))), eq. 32 (numerically safe for large arguments)."""
-    x = np.clip(beta * (np.asarray(d, dtype=np.float64) - d_max), -700.0, 700.0)
-    return 1.0 / (1.0 + np.exp(x))
 
 
 def _check_belief(belief, what: str = "context belief") -> np.ndarray:
@@ -78,7 +73,7 @@ class ContextModel:
 
     def depth_coefficient(self, d: float | np.ndarray) -> np.ndarray:
         """xi(d) of eq. 32 with beta = sensor.depth_slope and d_max = sensor.d_max."""
-        return _depth_coefficient(d, self.sensor.depth_slope, self.sensor.d_max)
+        return depth_coefficient(d, self.sensor)
 
     def observation_likelihood(self, theta, *, target_distance: float | None = None, in_view: float | None = None) -> np.ndarray:
         """p(Theta | s) = prod_i p(theta_i | s) for each state s (after eq. 31).

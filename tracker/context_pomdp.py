@@ -52,7 +52,6 @@ __all__ = [
     "decode_theta",
     "depth_coefficient",
     "ContextModel",
-    "ContextPlannerOptions",
     "PlanningInput",
     "PlanDecision",
     "ContextPlanner",
@@ -63,20 +62,6 @@ NUM_OBSERVATIONS = 16
 
 _TRACK, _SEARCH, _ACTIVE_MOVE = int(Action.TRACK), int(Action.SEARCH), int(Action.ACTIVE_MOVE)
 _VISIBLE = int(Context.VISIBLE)
-_BUDGET_SHARE = 0.97  # of planner.time_budget_s given to the search; the rest covers the result's assembly
-
-
-@dataclass(frozen=True)
-class ContextPlannerOptions:
-    """Planner options not (yet) in :class:`tracker.config.PlannerConfig`.
-
-    Attributes:
-        rollout_depth: default-policy rollouts run this many steps, then add the exact value of
-            repeating one fixed action (so the leaf value stays a valid lower bound); None rolls out
-            to depth D. Short rollouts buy many more trials within the 0.2 s budget.
-    """
-
-    rollout_depth: int | None = 3
 
 
 def encode_theta(target: int, overlap: int, depth: int, human: int) -> int:
@@ -287,12 +272,9 @@ class ContextPlanner:
         config: tracker configuration; ``planner`` gives K, D, lambda, xi, gamma, budgets.
         rng: generator of the scenarios (a seed and ``planner.max_trials > 0`` reproduce a decision).
         method: ``"despot"`` (the paper's) or ``"pomcp"`` (baseline).
-        options: options outside the config (rollout depth).
     """
 
-    def __init__(self, config: TrackerConfig, rng: np.random.Generator, *, method: Literal["despot", "pomcp"] = "despot",
-                 options: ContextPlannerOptions | None = None):
-        self.options = options or ContextPlannerOptions()
+    def __init__(self, config: TrackerConfig, rng: np.random.Generator, *, method: Literal["despot", "pomcp"] = "despot"):
         if method not in ("despot", "pomcp"):
             raise ValueError(f"context planner: method must be 'despot' or 'pomcp', got {method!r}")
         self.config = config
@@ -335,14 +317,14 @@ class ContextPlanner:
         model = self.build_model(inp)
         if self.method == "despot":
             starts = self.start_states(inp, pc.num_scenarios)
-            remaining = max(1e-3, _BUDGET_SHARE * pc.time_budget_s - (time.perf_counter() - t0))
-            solver = Despot(model, DespotOptions.from_planner_config(pc, time_budget_s=None if pc.max_trials > 0 else remaining, rollout_depth=self.options.rollout_depth, predictive_stop=True), self.rng)
+            remaining = max(1e-3, pc.search_budget_share * pc.time_budget_s - (time.perf_counter() - t0))
+            solver = Despot(model, DespotOptions.from_planner_config(pc, time_budget_s=None if pc.max_trials > 0 else remaining, rollout_depth=pc.rollout_depth or None, predictive_stop=True), self.rng)
             # predictive_stop: the budget covers building the root and no trial is started that would overrun
             result = solver.search(starts)
         else:
             starts = self.start_states(inp, max(pc.num_scenarios, 1))
-            remaining = max(1e-3, _BUDGET_SHARE * pc.time_budget_s - (time.perf_counter() - t0))
-            solver = Pomcp(model, PomcpOptions.from_planner_config(pc, time_budget_s=None if pc.max_trials > 0 else remaining, rollout_depth=self.options.rollout_depth), self.rng)
+            remaining = max(1e-3, pc.search_budget_share * pc.time_budget_s - (time.perf_counter() - t0))
+            solver = Pomcp(model, PomcpOptions.from_planner_config(pc, time_budget_s=None if pc.max_trials > 0 else remaining, rollout_depth=pc.rollout_depth or None), self.rng)
             result = solver.search(starts)
         return PlanDecision(
             action=Action(result.action),

@@ -31,7 +31,6 @@ from .types import CameraIntrinsics, InvalidInputError, Occluder
 
 __all__ = [
     "ParticleBelief",
-    "ParticleFilterOptions",
     "ParticleFilter",
     "residual_resample",
     "systematic_resample",
@@ -141,24 +140,6 @@ def systematic_resample(weights: np.ndarray, rng: np.random.Generator, n: int | 
     return np.minimum(np.searchsorted(cdf, u, side="right"), w.size - 1)
 
 
-@dataclass(frozen=True)
-class ParticleFilterOptions:
-    """Filter parameters not (yet) in :class:`tracker.config.ParticleFilterConfig`."""
-
-    injection_variance: float = 0.25
-    """Variance (m^2) added to the belief covariance for the particles injected at resampling,
-    drawn from N(estimate, Cov + injection_variance I) (default: the detection variance)."""
-    relock_gate_sigmas: float = 4.0
-    """A hit is 'far from the particles' when too few lie within this many detection standard
-    deviations sqrt(Sigma) of it (4: a true detection of a 3D isotropic Gaussian falls outside
-    with probability 0.1 %)."""
-    relock_min_fraction: float = 0.01
-    """... too few meaning fewer than this share of N (at least one particle)."""
-    relock_fraction: float = 0.95
-    """Share of particles re-seeded from N(z, Sigma I) around such a detection; the rest are
-    resampled from the updated belief."""
-
-
 def _check_mean_cov(mean, cov) -> tuple[np.ndarray, np.ndarray]:
     m = np.asarray(mean, dtype=np.float64)
     if m.shape != (3,) or not np.all(np.isfinite(m)):
@@ -193,11 +174,9 @@ class ParticleFilter:
         *,
         initial_mean: Sequence[float] | np.ndarray,
         initial_cov: float | np.ndarray,
-        options: ParticleFilterOptions | None = None,
     ) -> None:
         self.config = config
         self.rng = rng
-        self.options = options or ParticleFilterOptions()
         self.sensor = SensorModel(config.sensor)
         self.last_warning: str | None = None
         self.resampled = False
@@ -276,11 +255,11 @@ class ParticleFilter:
         log_evidence = lz - prior_lz
 
         if z is not None:
-            gate = self.options.relock_gate_sigmas * math.sqrt(self.config.sensor.detection_variance)
+            gate = self.config.particles.relock_gate_sigmas * math.sqrt(self.config.sensor.detection_variance)
             diff = b.positions - z
             d2 = np.einsum("ni,ni->n", diff, diff)
             inside = d2 <= gate * gate
-            min_count = max(1, int(math.ceil(self.options.relock_min_fraction * len(b))))
+            min_count = max(1, int(math.ceil(self.config.particles.relock_min_fraction * len(b))))
             if not math.isfinite(lz) or int(inside.sum()) < min_count:
                 nearest = float(np.sqrt(d2.min()))
                 self._relock(z, new if math.isfinite(lz) else None)
@@ -311,7 +290,7 @@ class ParticleFilter:
         n_inj = int(round(self.config.particles.injection_fraction * n))
         if n_inj:
             slots = self.rng.choice(n, size=n_inj, replace=False)
-            x[slots] = self._gaussian(mean, cov + self.options.injection_variance * np.eye(3), n_inj)
+            x[slots] = self._gaussian(mean, cov + self.config.particles.injection_variance * np.eye(3), n_inj)
         b.positions = x
         b.log_weights = np.full(n, -math.log(n))
         self.resampled = True
@@ -326,7 +305,7 @@ class ParticleFilter:
         """Re-seed relock_fraction of the particles around the detection z, resample the rest."""
         b = self.belief
         n = len(b)
-        n_seed = n if log_weights is None else int(round(self.options.relock_fraction * n))
+        n_seed = n if log_weights is None else int(round(self.config.particles.relock_fraction * n))
         keep = n - n_seed
         parts = [self._gaussian(z, self.config.sensor.detection_variance * np.eye(3), n_seed)]
         if keep > 0:

@@ -49,6 +49,10 @@ class AgentRunner:
     def add_listener(self, fn: Listener) -> None:
         self._listeners.append(fn)
 
+    def remove_listener(self, fn: Listener) -> None:
+        if fn in self._listeners:
+            self._listeners.remove(fn)
+
     @property
     def paused(self) -> bool:
         return self._paused.is_set()
