@@ -30,12 +30,12 @@ from .config import TrackerConfig
 from .context import ContextEstimator
 from .executors import Executor, ExecutorInput, make_executor
 from .features import FeatureExtractor, Features
-from .information import information_gain, visible_mass
+from .information import information_gain
 from .kinematics import camera_pose, camera_poses, look_at_angles
 from .motion import MotionContext
 from .particles import ParticleFilter
 from .safety import SafetyLayer
-from .sensor import in_fov, occluded
+from .sensor import in_fov, occluded, visible
 from .snapshot import ActionStatus, Override, Snapshot
 from .types import (
     Action,
@@ -368,6 +368,18 @@ class TrackerAgent:
             markers = tuple(self._markers.values())
         return tuple(self.world.obstacles) + markers + tuple(self._estimated_occluders) + self._people_occluders
 
+    def _occluders_for_frame(self, frame: Frame) -> tuple[Occluder, ...]:
+        """Occluders for judging the current view. With a depth image the static world is left
+        out: the image itself shows every wall and piece of furniture in view (and testing them
+        is most of the sensor model's cost)."""
+        occluders = self._all_occluders()
+        return occluders[len(self.world.obstacles):] if frame.depth is not None else occluders
+
+    def _visible_now(self, pf: ParticleFilter, pose: np.ndarray, frame: Frame) -> np.ndarray:
+        """(N,) the particles this frame could see (fig. 3's S2, depth and occluders considered)."""
+        return visible(pf.belief.positions, pose, frame.intrinsics, self.config.sensor,
+                       self._occluders_for_frame(frame), depth=frame.depth)
+
     def _set_people_occluders(self, people: np.ndarray) -> None:
         r, h = self.config.agent.person_radius, self.config.agent.person_height
         self._people_occluders = tuple(
@@ -490,7 +502,7 @@ class TrackerAgent:
         # (passive keeps the belief as an observer only: its motion model stays Visible.)
         # Share of the belief this view could see (eq. 13's f(q), occlusion aware): a miss says
         # little about Visible when the target is believed outside the view.
-        in_view = float(visible_mass(pf.belief, pose, frame.intrinsics, cfg.sensor, self._all_occluders()))
+        in_view = float(np.sum(pf.belief.weights()[self._visible_now(pf, pose, frame)]))
         self.context.step(theta, self._action, completed, target_distance=target_distance,
                           in_view=None if features.target else float(np.clip(in_view, cfg.context.min_in_view, 1.0)))
 
@@ -511,7 +523,8 @@ class TrackerAgent:
         )
         pf.predict(self._context_belief_for_motion(), dt, mctx)
         self._lift_out_of_furniture(pf.belief.positions)
-        pf.update(pose, frame.intrinsics, target_point=features.target_point, occluders=occluders, depth=frame.depth)
+        pf.update(pose, frame.intrinsics, target_point=features.target_point, occluders=self._occluders_for_frame(frame),
+                  depth=frame.depth)
         if pf.last_warning:
             events.append(pf.last_warning)
         estimate = pf.estimate()
