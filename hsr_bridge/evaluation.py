@@ -61,12 +61,14 @@ class Preset:
     """Override of the scenarios' durations (None keeps each file's)."""
     mixed_duration_s: float | None = None
     """Override of the mixed scenario's duration (failure-time runs are long)."""
+    mixed_trials: int | None = None
+    """Trials of the mixed scenario (None: ``trials``)."""
 
 
 PRESETS = {
     "quick": Preset(trials=1, methods=("despot", "passive"), duration_s=20.0, mixed_duration_s=20.0),
-    "default": Preset(trials=10, mixed_duration_s=300.0),
-    "full": Preset(trials=100),
+    "default": Preset(trials=8, mixed_duration_s=300.0, mixed_trials=3),
+    "full": Preset(trials=100, mixed_trials=20),
 }
 
 
@@ -173,8 +175,9 @@ def run_evaluation(
     jobs = []
     for scenario in preset.scenarios:
         duration = preset.mixed_duration_s if scenario == "mixed" and preset.mixed_duration_s else preset.duration_s
+        trials = preset.mixed_trials if scenario == "mixed" and preset.mixed_trials else preset.trials
         for method in preset.methods:
-            for k in range(preset.trials):
+            for k in range(trials):
                 keep = k == 0 and method == preset.methods[0]
                 jobs.append((scenario, method, seed + k, config.to_dict(), duration, keep))
     results: list[TrialResult] = []
@@ -373,6 +376,7 @@ def main(argv: list[str] | None = None) -> int:
             methods=tuple(args.methods or preset.methods),
             duration_s=preset.duration_s,
             mixed_duration_s=preset.mixed_duration_s,
+            mixed_trials=args.trials or preset.mixed_trials,
         )
     config = TrackerConfig.load(args.config) if args.config else TrackerConfig()
     results = run_evaluation(preset, config=config, seed=args.seed, workers=max(1, args.workers))

@@ -127,6 +127,7 @@ class TrackerAgent:
         self._candidates = np.zeros((0, 5))
         self._utility = np.zeros(0)
         self._last_seen_t: float | None = None
+        self._seen_streak = 0
         self._failed = False
         self._prev_command = Command()
         self._prev_context: Context | None = None
@@ -489,9 +490,10 @@ class TrackerAgent:
         pose = camera_pose(q, cfg.head)
         features = self._occlusion_evidence(features, frame, pose)
         theta = features.as_array()
-        if features.target:
-            self._last_seen_t = frame.t
-        elif self._last_seen_t is None:
+        # The failure clock restarts on a confirmed re-detection only (success_frames in a row),
+        # so that a stray false positive cannot keep a lost target "found".
+        self._seen_streak = self._seen_streak + 1 if features.target else 0
+        if self._seen_streak >= cfg.executor.success_frames or self._last_seen_t is None:
             self._last_seen_t = frame.t
 
         # 2. context belief (eq. 22-23, 27).
