@@ -109,8 +109,11 @@ def main(argv: list[str] | None = None) -> int:
     total_s = args.minutes * 60.0
     rss0 = rss_bytes()
     rss_warm, heap_warm = None, None
-    latencies: list[float] = []
-    cycle_wall: list[float] = []
+    rss_half, heap_half = None, None
+    # Preallocated, so that the soak's own bookkeeping does not grow the heap it measures.
+    capacity = int(total_s * config.camera.perception_rate * 1.2) + 1000
+    latencies = np.full(capacity, np.nan)  # written now: its pages count from the start
+    cycle_wall = np.full(capacity, np.nan)
     sim_elapsed = 0.0
     episode, episodes_failed = 0, 0
     episode_t0 = sim.time
@@ -121,11 +124,12 @@ def main(argv: list[str] | None = None) -> int:
     while elapsed < total_s:
         c0 = time.perf_counter()
         snap = runner.cycle()
-        cycle_wall.append(time.perf_counter() - c0)
+        wall_c = time.perf_counter() - c0
         if snap is None:
             continue
+        if cycles < capacity:
+            latencies[cycles], cycle_wall[cycles] = snap.cycle_latency_s, wall_c
         cycles += 1
-        latencies.append(snap.cycle_latency_s)
         if not np.all(np.isfinite(snap.context_belief)):
             print(f"FAIL: NaN in the context belief at cycle {cycles}", file=sys.stderr)
             return 1
@@ -138,6 +142,9 @@ def main(argv: list[str] | None = None) -> int:
 
                 tracemalloc.start(8)
                 trace0 = tracemalloc.take_snapshot()
+        if rss_half is None and elapsed >= total_s / 2:
+            settle()
+            rss_half, heap_half = rss_bytes(), heap_in_use()
         if elapsed >= next_report:
             settle()
             heap = heap_in_use()
@@ -160,8 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     rss1, heap1 = rss_bytes(), heap_in_use()
     base = rss_warm if rss_warm is not None else rss0
     growth = (rss1 - base) / base
-    lat = np.asarray(latencies)
-    cw = np.asarray(cycle_wall)
+    lat = latencies[: min(cycles, capacity)]
+    cw = cycle_wall[: min(cycles, capacity)]
     print(f"soak: scenario {args.scenario!r}, seed {args.seed}, method {agent.method}")
     print(f"simulated {elapsed / 60:.1f} min in {wall:.0f} s wall ({elapsed / wall:.1f}x real time); "
           f"{episode + 1} episodes, {episodes_failed} ended by failure")
@@ -169,6 +176,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"memory at start:         {rss0 / 2**20:.1f} MiB (process start), "
           f"{base / 2**20:.1f} MiB (after {args.warmup_s:.0f} s warm-up)")
     print(f"memory at end:           {rss1 / 2**20:.1f} MiB  (growth {100 * growth:+.1f} % of the warm-up figure)")
+    if rss_half:
+        half = f", C heap {100 * (heap1 - heap_half) / heap_half:+.1f} %" if heap_half and heap1 else ""
+        print(f"second half alone:       RSS {rss_half / 2**20:.1f} -> {rss1 / 2**20:.1f} MiB "
+              f"({100 * (rss1 - rss_half) / rss_half:+.1f} %{half}); a steady leak grows here as much as before")
     if heap_warm and heap1:
         print(f"C heap in use:           {heap_warm / 2**20:.1f} MiB after warm-up -> {heap1 / 2**20:.1f} MiB at end "
               f"({100 * (heap1 - heap_warm) / heap_warm:+.1f} %)")

@@ -182,18 +182,6 @@ def _apply_floor(b: np.ndarray, floor: float | np.ndarray) -> np.ndarray:
         if rest > 0.0:
             b[~low] *= (1.0 - floor[low].sum()) / rest
     return b
-    b = b.copy()
-    low = np.zeros(b.shape, dtype=bool)
-    for _ in range(b.size):
-        new_low = low | (b < floor)
-        if np.array_equal(new_low, low):
-            break
-        low = new_low
-        rest = b[~low].sum()
-        b[low] = floor
-        if rest > 0.0:
-            b[~low] *= (1.0 - floor * low.sum()) / rest
-    return b
 
 
 class ContextEstimator:
