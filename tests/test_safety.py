@@ -129,7 +129,7 @@ def test_obstacle_refusal_is_the_closest_safe_velocity_brute_force():
 
 
 def test_safety_layer_applies_the_scan():
-    layer = SafetyLayer(TrackerConfig())
+    layer = SafetyLayer(TrackerConfig().replace(safety__scan_origin_xy=(0.0, 0.0)))  # rays from the base centre
     angles = np.linspace(-2.1, 2.1, 421)
     ranges = np.full(421, np.inf)
     ranges[np.argmin(np.abs(angles - math.pi / 2))] = 0.2  # something 0.2 m to the left

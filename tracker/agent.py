@@ -554,6 +554,7 @@ class TrackerAgent:
             self._prev_context = most_likely
         inp = ExecutorInput(t=frame.t, q=q, features=features, estimate=estimate, q_star=self._q_star,
                             people=features.people, world=self.world)
+        planner_failed = False
         if self._failed or self._override == "stop":
             command, self._status = Command.stop(), "idle"
         else:
@@ -561,8 +562,9 @@ class TrackerAgent:
                 try:
                     action = self._choose_action(frame, features, estimate, occluders)
                 except Exception as err:  # a planner fault must not take the robot with it
-                    events.append(f"planner error ({type(err).__name__}: {err}); falling back to Track")
+                    events.append(f"planner error ({type(err).__name__}: {err}); base stopped, falling back to Track")
                     action = Action.TRACK
+                    planner_failed = True
                 inp = ExecutorInput(t=frame.t, q=q, features=features, estimate=estimate, q_star=self._q_star,
                                     people=features.people, world=self.world)
                 if action != self._action or completed or self._executor is None:
@@ -576,12 +578,15 @@ class TrackerAgent:
             except Exception as err:
                 events.append(f"executor error ({type(err).__name__}: {err}); stopping the base")
                 command, self._status = Command.stop(), "failed"
+            if planner_failed:
+                command = Command(pan=command.pan, tilt=command.tilt)  # the head may keep tracking
         if self.method == "passive":
             command = Command(pan=command.pan, tilt=command.tilt)  # head tracking only
         if self._command_override is not None:
             command = self._command_override
         command, reasons = self.safety.filter(command, t=frame.t, q=q, scan=frame.scan)
-        events.extend(reasons)
+        # Routine limit clamps happen every cycle; only what the operator should see goes in the notes.
+        events.extend(r for r in reasons if " limited to " not in r)
         self._prev_command = command
 
         weights = pf.belief.weights()

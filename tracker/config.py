@@ -42,6 +42,7 @@ __all__ = [
     "HeadChain",
     "CameraConfig",
     "AgentConfig",
+    "SafetyConfig",
     "TrackerConfig",
 ]
 
@@ -102,6 +103,9 @@ class _Section:
                 raise ConfigError(f"{key}: expected true or false, got {value!r}")
             elif hint is float and (not isinstance(value, (int, float)) or isinstance(value, bool)):
                 raise ConfigError(f"{key}: expected a number, got {value!r}")
+            if hint is float or typing.get_origin(hint) is tuple:
+                # Every number must be finite, ranged or not.
+                _check_value(key, value, {"range": (None, None, False, False)})
             _check_value(key, value, f.metadata)
         self._check(prefix)
 
@@ -310,6 +314,11 @@ class ContextConfig(_Section):
     """Failure mode: target not re-located within this time -> Irrecoverable (paper: 1 min)."""
 
     def _check(self, prefix: str) -> None:
+        for name in ("observation_table", "transition_track", "transition_search", "transition_active_move", "initial_belief"):
+            rows = getattr(self, name)
+            flat = rows if name == "initial_belief" else [v for r in rows for v in (r if isinstance(r, tuple) else (r,))]
+            if any(isinstance(v, (tuple, bool)) or not isinstance(v, (int, float)) for v in flat):
+                raise ConfigError(f"{prefix}.{name}: every entry must be a number")
         if len(self.observation_table) != 4 or any(len(r) != 4 for r in self.observation_table):
             raise ConfigError(f"{prefix}.observation_table: must be 4 rows x 4 columns")
         if len(self.initial_belief) != 4 or abs(sum(self.initial_belief) - 1.0) > 1e-6:
@@ -525,6 +534,22 @@ class AgentConfig(_Section):
 
 
 @dataclass(frozen=True)
+class SafetyConfig(_Section):
+    """The safety layer and the watchdog (tracker.safety); thresholds are in ``agent``."""
+
+    hold_head_when_stopped: bool = True
+    """While stopped, drop head goals too, so that the whole robot stays still."""
+    watchdog_period_s: float = field(default=0.01, metadata=_range(0.0, lo_open=True))
+    """How often the watchdog thread checks its clocks (s); bounds its reaction delay."""
+    watchdog_repeat_s: float = field(default=0.1, metadata=_range(0.0, lo_open=True))
+    """While a watchdog condition holds, the stop is repeated at this interval (s): the HSR's base
+    controller expects commands at >= 10 Hz and a best-effort message may be lost."""
+    scan_origin_xy: tuple[float, float] = (0.17, 0.0)
+    """Where the laser's rays start in the base frame (m): the HSR's base_range_sensor_link, about
+    0.17 m ahead of the base centre (the simulator's laser sits there too)."""
+
+
+@dataclass(frozen=True)
 class TrackerConfig(_Section):
     """Every parameter of activetrack, one section per concept."""
 
@@ -539,6 +564,7 @@ class TrackerConfig(_Section):
     head: HeadChain = field(default_factory=HeadChain)
     camera: CameraConfig = field(default_factory=CameraConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "TrackerConfig":

@@ -2,7 +2,9 @@
 
 Runs inline (evaluation, tests) or in a background thread (dashboard, ROS). Listeners receive
 every snapshot with its frame; a listener that raises is reported once and removed, never taking
-the loop down.
+the loop down. The runner wires the agent's safety layer to the robot: the operator's Stop sends a
+zero command at once, and in the background loop a :class:`~tracker.safety.Watchdog` stops the base
+when cycles stall or frames stop arriving.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from typing import Callable
 
 from .agent import TrackerAgent
 from .robot import Robot
+from .safety import Watchdog
 from .snapshot import Snapshot
 from .types import Command, Frame, InvalidInputError
 
@@ -33,10 +36,12 @@ class AgentRunner:
         idle_sleep_s: how long to wait when the robot has no new frame.
     """
 
-    def __init__(self, robot: Robot, agent: TrackerAgent, *, idle_sleep_s: float = 0.005) -> None:
+    def __init__(self, robot: Robot, agent: TrackerAgent, *, idle_sleep_s: float = 0.005, watchdog: bool = True) -> None:
         self.robot = robot
         self.agent = agent
         self.idle_sleep_s = idle_sleep_s
+        self._use_watchdog = watchdog
+        self.watchdog: Watchdog | None = None
         self._listeners: list[Listener] = []
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
@@ -45,6 +50,16 @@ class AgentRunner:
         self._swap_lock = threading.RLock()
         self.cycles = 0
         self.last_error: str | None = None
+        self._wire_safety()
+
+    def _send_stop(self) -> None:
+        """Zero base velocity straight to the robot (from any thread: Stop button, watchdog)."""
+        self.robot.command(Command.stop())
+
+    def _wire_safety(self) -> None:
+        # The operator's Stop reaches the robot at once, not at the next cycle.
+        self.agent.safety.send_stop = self._send_stop
+        self.agent.safety.watchdog = self.watchdog
 
     def add_listener(self, fn: Listener) -> None:
         self._listeners.append(fn)
@@ -71,6 +86,10 @@ class AgentRunner:
             frame = self.robot.observe()
             if frame is None:
                 return None
+            if self.watchdog is not None:
+                # A frame carries both the camera image and the odometry of its capture.
+                self.watchdog.input_seen("camera")
+                self.watchdog.input_seen("odometry")
             try:
                 snap = self.agent.step(frame)
             except InvalidInputError as err:
@@ -81,6 +100,8 @@ class AgentRunner:
                 return None
             self.robot.command(snap.command)
             self.cycles += 1
+            if self.watchdog is not None:
+                self.watchdog.cycle_done()
         for fn in list(self._listeners):
             try:
                 fn(snap, frame)
@@ -130,6 +151,10 @@ class AgentRunner:
         """Run the loop in a background thread."""
         if self._thread is not None and self._thread.is_alive():
             return
+        if self._use_watchdog and self.watchdog is None:
+            # Stops the base when the loop stalls or frames stop coming (thresholds in config.agent).
+            self.watchdog = Watchdog(self.agent.config, self._send_stop)
+            self._wire_safety()
         self._running.set()
         self._thread = threading.Thread(target=self._loop, name="activetrack-agent", daemon=True)
         self._thread.start()
@@ -140,6 +165,10 @@ class AgentRunner:
         if self._thread is not None:
             self._thread.join(timeout)
             self._thread = None
+        if self.watchdog is not None:
+            self.watchdog.close()
+            self.watchdog = None
+            self._wire_safety()
         try:
             self.robot.command(Command.stop())
         except Exception:  # noqa: BLE001
@@ -150,3 +179,4 @@ class AgentRunner:
         with self._swap_lock:
             self.robot = robot
             self.agent = agent
+            self._wire_safety()

@@ -35,7 +35,7 @@ from typing import Callable, Literal, Sequence
 
 import numpy as np
 
-from .config import RobotLimits, TrackerConfig
+from .config import RobotLimits, SafetyConfig, TrackerConfig
 from .types import Command, InvalidInputError
 
 __all__ = ["SafetyOptions", "clamp_command", "refuse_obstacle_motion", "SafetyLayer", "Watchdog", "InputKind"]
@@ -45,23 +45,10 @@ InputKind = Literal["odometry", "camera"]
 _TWO_PI = 2.0 * math.pi
 
 
-@dataclass(frozen=True)
-class SafetyOptions:
-    """Parameters of the safety layer and watchdog that are not (yet) in :mod:`tracker.config`."""
-
-    hold_head_when_stopped: bool = True
-    """While stopped, drop head goals too, so that the whole robot stays still."""
-    watchdog_period_s: float = 0.01
-    """How often the watchdog thread checks its clocks (s); bounds its reaction delay."""
-    watchdog_repeat_s: float = 0.1
-    """While a watchdog condition holds, ``send_stop`` is repeated at this interval (s), since the
-    HSR's base controller expects commands at >= 10 Hz and a best-effort message may be lost."""
-    scan_origin_xy: tuple[float, float] = (0.0, 0.0)
-    """Where the laser scan's rays start, in the base frame (m). (0, 0) when the scan has already
-    been moved to the base centre; the HSR's laser and the simulator's sit about 0.17 m ahead."""
+SafetyOptions = SafetyConfig
+"""The safety layer's parameters: the ``safety`` section of the configuration."""
 
 
-# ----------------------------------------------------------------------------- clamping
 def _pan_within_limits(pan: float, current: float | None, lo: float, hi: float) -> float:
     """The angle equivalent to ``pan`` (mod 2 pi) inside [lo, hi] nearest ``current``; else the nearer limit."""
     ref = pan if current is None or not math.isfinite(current) else current
@@ -258,7 +245,7 @@ class SafetyLayer:
         watchdog: "Watchdog | None" = None,
     ) -> None:
         self.config = config
-        self.options = options or SafetyOptions()
+        self.options = options or config.safety
         self.send_stop = send_stop
         self.watchdog = watchdog
         self._lock = threading.Lock()
@@ -400,7 +387,7 @@ class Watchdog:
     ) -> None:
         self.cycle_stall_s = config.agent.cycle_stall_s
         self.input_stale_s = config.agent.input_stale_s
-        self.options = options or SafetyOptions()
+        self.options = options or config.safety
         self.send_stop = send_stop
         self._clock = clock
         self._lock = threading.Lock()

@@ -255,6 +255,8 @@ class ControlsView:
         """The big Stop: latch the agent's stop and zero the robot's command right now."""
         self.release_teleop()
         self._call(client, "stop", lambda a: a.request_stop("operator stop (dashboard)"))
+        if self.agent.safety.send_stop is not None:
+            return  # the runner wired the safety layer: request_stop sent the zero command already
         try:
             # Do not wait for the next cycle: the robot gets a zero command at once.
             self._runner.robot.command(Command.stop())

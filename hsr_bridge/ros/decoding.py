@@ -214,8 +214,12 @@ def decode_camera_info(msg: Any, *, width: int | None = None, height: int | None
         raise DecodeError(f"camera_info.k: expected 9 values, got {k.size}")
     if not np.all(np.isfinite(k)):
         raise DecodeError(f"camera_info.k: non-finite value in {k.tolist()}")
-    w = int(width) if width else int(getattr(msg, "width", 0) or 0)
-    h = int(height) if height else int(getattr(msg, "height", 0) or 0)
+    try:
+        w = int(width) if width else int(getattr(msg, "width", 0) or 0)
+        h = int(height) if height else int(getattr(msg, "height", 0) or 0)
+    except (TypeError, ValueError, OverflowError):
+        raise DecodeError(f"camera_info.width/height: must be whole numbers, got {getattr(msg, 'width', None)!r} x "
+                          f"{getattr(msg, 'height', None)!r}") from None
     if w <= 0 or h <= 0:
         raise DecodeError(f"camera_info.width/height: must be positive, got {w} x {h}")
     fx, fy, cx, cy = k[0], k[4], k[2], k[5]
@@ -301,8 +305,11 @@ def decode_joint_state(msg: Any, *, pan_joint: str = "head_pan_joint", tilt_join
             ``name`` and ``position`` differ in length, or a head position is not finite.
     """
     t = _header_time(msg)
-    names = list(_get(msg, "name"))
-    positions = list(_get(msg, "position"))
+    try:
+        names = [str(n) for n in _get(msg, "name")]
+        positions = [float(p) for p in _get(msg, "position")]
+    except (TypeError, ValueError):
+        raise DecodeError("joint_state.name/position: expected a list of names and a list of numbers") from None
     if len(names) != len(positions):
         raise DecodeError(f"joint_state: {len(names)} names but {len(positions)} positions")
     missing = [j for j in (pan_joint, tilt_joint) if j not in names]
