@@ -316,16 +316,20 @@ class ContextConfig(_Section):
     def _check(self, prefix: str) -> None:
         for name in ("observation_table", "transition_track", "transition_search", "transition_active_move", "initial_belief"):
             rows = getattr(self, name)
+            rows = rows if isinstance(rows, tuple) else (rows,)
             flat = rows if name == "initial_belief" else [v for r in rows for v in (r if isinstance(r, tuple) else (r,))]
             if any(isinstance(v, (tuple, bool)) or not isinstance(v, (int, float)) for v in flat):
                 raise ConfigError(f"{prefix}.{name}: every entry must be a number")
-        if len(self.observation_table) != 4 or any(len(r) != 4 for r in self.observation_table):
+        def is_4x4(m) -> bool:
+            return isinstance(m, tuple) and len(m) == 4 and all(isinstance(r, tuple) and len(r) == 4 for r in m)
+
+        if not is_4x4(self.observation_table):
             raise ConfigError(f"{prefix}.observation_table: must be 4 rows x 4 columns")
-        if len(self.initial_belief) != 4 or abs(sum(self.initial_belief) - 1.0) > 1e-6:
+        if not isinstance(self.initial_belief, tuple) or len(self.initial_belief) != 4 or abs(sum(self.initial_belief) - 1.0) > 1e-6:
             raise ConfigError(f"{prefix}.initial_belief: must be 4 probabilities summing to 1")
         for name in ("transition_track", "transition_search", "transition_active_move"):
             m = getattr(self, name)
-            if len(m) != 4 or any(len(r) != 4 for r in m):
+            if not is_4x4(m):
                 raise ConfigError(f"{prefix}.{name}: must be 4 rows x 4 columns")
             for i, row in enumerate(m):
                 if abs(sum(row) - 1.0) > 1e-6:

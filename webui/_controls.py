@@ -8,10 +8,21 @@ than the agent (pause, step, speed, world switch) go through a :class:`Simulatio
 logged in :attr:`ControlsView.operator_log`. A refused input becomes a notification in the
 browser that sent it (and an entry in :attr:`ControlsView.refusals`); it never raises out of a
 callback.
+
+Access control (``operator_token``): without a token (the default, for a dashboard bound to
+127.0.0.1) every browser operates the robot. With a token, every browser sees everything but
+controls nothing until it types the token into its own "Operator token" field (a per-browser
+field, compared with :func:`hmac.compare_digest`); every control callback checks the acting
+client, and an unauthorized client's action has no effect (a changed shared field is set back)
+and gets a "read-only" notification. **STOP is always allowed for every client**: stopping is
+never harmful and must never wait for a password; Resume and everything else need the token.
+Callbacks raised by this process itself (``event.client is None``: a handle set from Python)
+are trusted.
 """
 
 from __future__ import annotations
 
+import hmac
 import logging
 import threading
 import time
@@ -33,6 +44,7 @@ OVERRIDE_CHOICES: dict[str, Override] = {
 _OVERRIDE_LABEL = {v: k for k, v in OVERRIDE_CHOICES.items()}
 SCENARIO_WORLD = "(the scenario's world)"
 SPEEDS: dict[str, float] = {"1x": 1.0, "2x": 2.0, "5x": 5.0, "max": float("inf")}
+READ_ONLY = "read-only: enter the operator token"
 
 MarkerShape = Literal["sphere", "box"]
 
@@ -99,12 +111,18 @@ class ControlsView:
             at each action, so a world switch that replaces them is followed).
         sim: run controls for demo mode (pause, step, speed, reset, world/scenario switch), or None.
         on_truth_toggle: called with the "show ground truth" checkbox value (demo only).
+        operator_token: with a token, only browsers that entered it operate (STOP excepted); None
+            or "": every browser operates.
     """
 
     def __init__(self, server: Any, runner: Any, *, sim: SimulationControl | None = None,
                  on_truth_toggle: Callable[[bool], None] | None = None,
-                 options: ControlOptions = ControlOptions()) -> None:
+                 options: ControlOptions = ControlOptions(), operator_token: str | None = None) -> None:
         self._server = server
+        self._token = operator_token.encode("utf-8") if operator_token else None
+        self._authorized: set[int] = set()
+        self._accepted: dict[int, Any] = {}   # id(shared input) -> last value an authorized client set
+        self._reverting: set[int] = set()
         self._runner = runner
         self._sim = sim
         self._opt = options
@@ -124,6 +142,9 @@ class ControlsView:
         self.pause = self.step_button = self.speed = self.reset_button = None
         self.world_select = self.scenario_select = self.load_button = self.show_truth = None
         self._stop_teleop_thread = threading.Event()
+        if self._token is not None:
+            server.on_client_connect(self._add_token_field)
+            server.on_client_disconnect(lambda client: self._authorized.discard(_client_key(client)))
         self.build_safety()
 
     def build_safety(self) -> None:
@@ -135,7 +156,67 @@ class ControlsView:
         self.resume_button.on_click(lambda e: self._call(e.client, "resume", lambda a: a.resume()))
         self.override = gui.add_dropdown("Override", tuple(OVERRIDE_CHOICES), initial_value="Auto",
                                          hint="Auto lets the planner decide; anything else is marked OVERRIDE")
-        self.override.on_update(self._on_override)
+        self._guard_input(self.override, self._on_override)
+
+    # --------------------------------------------------------------------- access control
+    @property
+    def protected(self) -> bool:
+        """True when an operator token is required to operate."""
+        return self._token is not None
+
+    def is_authorized(self, client: Any) -> bool:
+        """May ``client`` operate? (No token: everyone; this process itself, ``client=None``: always.)"""
+        return self._token is None or client is None or _client_key(client) in self._authorized
+
+    def enter_token(self, client: Any, token: str) -> bool:
+        """A browser typed ``token``: the right one authorizes that client, any other revokes it."""
+        if self._token is None or client is None:
+            return True
+        ok = hmac.compare_digest(str(token).encode("utf-8"), self._token)
+        key = _client_key(client)
+        if ok:
+            self._authorized.add(key)
+            self._notify(client, "operator", "controls unlocked for this browser", color="green", refusal=False)
+        else:
+            self._authorized.discard(key)
+            if token:
+                self._notify(client, "operator token", "wrong token: this browser stays read-only")
+        return ok
+
+    def _add_token_field(self, client: Any) -> None:
+        """Each browser gets its own token field (client-specific GUI: nobody else sees what it types)."""
+        field = client.gui.add_text("Operator token", initial_value="", order=-1.0,
+                                    hint="Viewers see everything; enter the token to operate. STOP works for everyone.")
+        field.on_update(lambda e: self.enter_token(client, field.value))
+
+    def _permit(self, client: Any, what: str) -> bool:
+        """The check every control callback makes; a refused client gets a read-only notification."""
+        if self.is_authorized(client):
+            return True
+        self._notify(client, f"{what}: {READ_ONLY}", "STOP works for everyone; everything else needs the token")
+        return False
+
+    def _guard_input(self, handle: Any, action: Callable[[Any], None] | None = None, what: str | None = None) -> None:
+        """A shared input field: an unauthorized client's change is set back; an authorized one runs ``action``."""
+        key = id(handle)
+        self._accepted[key] = handle.value
+        label = what or getattr(handle, "label", "input")
+
+        def on_update(event: Any) -> None:
+            if key in self._reverting:
+                return
+            if not self._permit(event.client, label):
+                self._reverting.add(key)
+                try:
+                    handle.value = self._accepted[key]
+                finally:
+                    self._reverting.discard(key)
+                return
+            self._accepted[key] = handle.value
+            if action is not None:
+                action(event)
+
+        handle.on_update(on_update)
 
     def build(self) -> None:
         """Teleop, markers, simulation and log folders (after the read-only panels)."""
@@ -161,7 +242,7 @@ class ControlsView:
                 b.on_hold(self._hold(lambda dp=dp, dt=dt: self._head_command(dp, dt)), callback_hz=options.hold_hz)
                 self.teleop_buttons[label] = b
             self.teleop_release = gui.add_button("Stop teleop", hint="Give control back to the tracker")
-            self.teleop_release.on_click(lambda e: self.release_teleop())
+            self.teleop_release.on_click(lambda e: self._permit(e.client, "teleop") and self.release_teleop())
 
         with gui.add_folder("Occlusion markers", expand_by_default=True):
             self.place_on_click = gui.add_checkbox("Place by clicking the floor", initial_value=True)
@@ -171,20 +252,24 @@ class ControlsView:
             self.marker_height = gui.add_number("Centre height (m)", initial_value=options.marker_height,
                                                 min=0.0, max=3.0, step=0.05)
             self.marker_xy = gui.add_vector2("Position (x, y)", initial_value=(1.0, 0.0), step=0.1)
+            for h in (self.place_on_click, self.marker_shape, self.marker_size, self.marker_height, self.marker_xy):
+                self._guard_input(h)
             self.place_button = gui.add_button("Place marker")
             self.place_button.on_click(lambda e: self.place_marker(self.marker_xy.value, client=e.client))
             self.marker_select = gui.add_dropdown("Marker", ("(none)",), initial_value="(none)")
+            self._guard_input(self.marker_select)
             self.delete_button = gui.add_button("Delete marker")
             self.delete_button.on_click(lambda e: self.delete_marker(self.marker_select.value, client=e.client))
             self.delete_all_button = gui.add_button("Delete all markers")
-            self.delete_all_button.on_click(lambda e: [self.delete_marker(n, client=e.client) for n in list(self.markers)])
+            self.delete_all_button.on_click(lambda e: self._permit(e.client, "delete marker") and [
+                self.delete_marker(n, client=e.client) for n in list(self.markers)])
         server.scene.on_click()(self._on_scene_click)
 
         if sim is not None:
             with gui.add_folder("Simulation"):
                 self.pause = gui.add_checkbox("Pause", initial_value=False)
-                self.pause.on_update(lambda e: self._sim_call(e.client, "pause", str(self.pause.value),
-                                                              lambda: sim.set_paused(bool(self.pause.value))))
+                self._guard_input(self.pause, lambda e: self._sim_call(e.client, "pause", str(self.pause.value),
+                                                                       lambda: sim.set_paused(bool(self.pause.value))))
                 self.step_button = gui.add_button("Single step")
                 self.step_button.on_click(lambda e: self._single_step(e.client))
                 self.speed = gui.add_button_group("Speed", tuple(SPEEDS))
@@ -198,6 +283,8 @@ class ControlsView:
                 self.world_select = gui.add_dropdown("World", worlds, initial_value=SCENARIO_WORLD)
                 self.scenario_select = gui.add_dropdown("Scenario", scenarios,
                                                         initial_value=s0 if s0 in scenarios else scenarios[0])
+                self._guard_input(self.world_select)
+                self._guard_input(self.scenario_select)
                 self.load_button = gui.add_button("Load world + scenario")
                 self.load_button.on_click(lambda e: self._sim_call(
                     e.client, "load", f"{self.world_select.value}/{self.scenario_select.value}",
@@ -205,7 +292,7 @@ class ControlsView:
                                      self.scenario_select.value)))
                 if on_truth_toggle is not None:
                     self.show_truth = gui.add_checkbox("Show ground truth", initial_value=True)
-                    self.show_truth.on_update(lambda e: on_truth_toggle(bool(self.show_truth.value)))
+                    self._guard_input(self.show_truth, lambda e: on_truth_toggle(bool(self.show_truth.value)))
         with gui.add_folder("Operator log", expand_by_default=False):
             self.log_view = gui.add_markdown("(no operator actions yet)")
         self._teleop_thread = threading.Thread(target=self._teleop_watch, name="activetrack-teleop", daemon=True)
@@ -216,16 +303,19 @@ class ControlsView:
     def agent(self) -> Any:
         return self._runner.agent
 
-    def _notify(self, client: Any, title: str, body: str, color: str = "red") -> None:
-        self.refusals.append(f"{title}: {body}")
+    def _notify(self, client: Any, title: str, body: str, color: str = "red", *, refusal: bool = True) -> None:
+        if refusal:
+            self.refusals.append(f"{title}: {body}")
         if client is not None:
             try:
                 client.add_notification(title=title, body=body, color=color, auto_close_seconds=6.0)
             except Exception:  # noqa: BLE001 - a vanished client must not break the callback
                 log.exception("notification failed")
 
-    def _call(self, client: Any, what: str, fn: Callable[[Any], Any]) -> Any:
-        """Run one agent operator method; a refusal becomes a notification, never an exception."""
+    def _call(self, client: Any, what: str, fn: Callable[[Any], Any], *, guarded: bool = True) -> Any:
+        """Run one agent operator method (if ``client`` may); a refusal becomes a notification, never an exception."""
+        if guarded and not self._permit(client, what):
+            return None
         try:
             return fn(self.agent)
         except InvalidInputError as err:
@@ -236,6 +326,8 @@ class ControlsView:
         return None
 
     def _sim_call(self, client: Any, kind: str, detail: str, fn: Callable[[], Any]) -> None:
+        if not self._permit(client, kind):
+            return
         with self._lock:
             self.operator_log.append((time.time(), kind, detail))
         try:
@@ -246,15 +338,17 @@ class ControlsView:
 
     def _single_step(self, client: Any) -> None:
         """Single step pauses the run (the Pause box shows it) and runs one cycle."""
+        if not self._permit(client, "step"):
+            return
         if self.pause is not None and not self.pause.value:
             self.pause.value = True
         self._sim_call(client, "step", "", self._sim.step_once)
 
     # ----------------------------------------------------------------------------- stop
     def stop(self, client: Any = None) -> None:
-        """The big Stop: latch the agent's stop and zero the robot's command right now."""
+        """The big Stop: latch the agent's stop and zero the robot's command right now (any client may)."""
         self.release_teleop()
-        self._call(client, "stop", lambda a: a.request_stop("operator stop (dashboard)"))
+        self._call(client, "stop", lambda a: a.request_stop("operator stop (dashboard)"), guarded=False)
         if self.agent.safety.send_stop is not None:
             return  # the runner wired the safety layer: request_stop sent the zero command already
         try:
@@ -300,6 +394,8 @@ class ControlsView:
 
     def hold_teleop(self, command: Command, *, client: Any = None) -> None:
         """One hold tick: drive with ``command`` until ticks stop for ``release_after_s``."""
+        if not self._permit(client, "teleop"):
+            return
         with self._lock:
             self._teleop_deadline = time.monotonic() + self._opt.release_after_s
             changed = command != self._teleop_cmd
@@ -327,6 +423,8 @@ class ControlsView:
     def _on_scene_click(self, event: Any) -> None:
         if not self.place_on_click.value:
             return
+        if not self._permit(event.client, "marker"):
+            return
         hit = ray_floor_point(event.ray_origin, event.ray_direction)
         if hit is None:
             self._notify(event.client, "marker refused", "click on the floor to place an occlusion marker")
@@ -343,6 +441,8 @@ class ControlsView:
 
     def place_marker(self, xy: Sequence[float], *, client: Any = None, occluder: Occluder | None = None) -> str | None:
         """Hand a new marker to the agent; refused ones (outside the world, on the robot) notify."""
+        if not self._permit(client, "marker"):
+            return None
         try:
             occ = occluder if occluder is not None else self.make_marker(xy)
         except (TypeError, ValueError) as err:
@@ -357,6 +457,8 @@ class ControlsView:
         return name
 
     def delete_marker(self, name: str, *, client: Any = None) -> None:
+        if not self._permit(client, "delete marker"):
+            return
         if name in ("", "(none)"):
             self._notify(client, "delete refused", "choose a marker first")
             return
@@ -366,6 +468,11 @@ class ControlsView:
     def _on_drag(self, name: str) -> Callable[[Any], None]:
         def on_update(event: Any) -> None:
             if self._syncing:
+                return
+            if not self.is_authorized(event.client):
+                if getattr(event, "phase", "end") == "end":
+                    self._permit(event.client, "move marker")   # notify once per drag, at release
+                self.sync_markers(force=True)                  # the gizmo goes back to the agent's marker
                 return
             pos = tuple(float(v) for v in event.target.position)
             phase = getattr(event, "phase", "end")
@@ -441,3 +548,9 @@ class ControlsView:
 
     def close(self) -> None:
         self._stop_teleop_thread.set()
+
+
+def _client_key(client: Any) -> int:
+    """A browser's identity (viser's ``client_id``; the object's id for test doubles)."""
+    key = getattr(client, "client_id", None)
+    return int(key) if isinstance(key, int) else id(client)

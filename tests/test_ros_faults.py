@@ -1,0 +1,210 @@
+"""Faults over real rclpy/DDS, two processes (issue 8, item 3).
+
+The fake HSR is killed (SIGKILL, no goodbye on any topic) while ``activetrack run --ros`` tracks
+the target, stays away for a few seconds and is started again with the same arguments. The agent
+process must stop the base while nothing arrives, then pick the new fake up and track again
+without being restarted. Evidence: the agent's run log (readable while it is being written), the
+twists the agent publishes (a listener in this process) and the ground truth of each fake.
+
+Every test runs on a test-unique ROS_DOMAIN_ID with discovery limited to this machine.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+DOMAIN_ID = str(1 + (os.getpid() + 25) % 100)  # not the domain test_ros_e2e.py uses in the same session
+ROS_ENV = {"ROS_DOMAIN_ID": DOMAIN_ID, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+REPO = Path(__file__).resolve().parents[1]
+PARAMS = REPO / "assets" / "fake_hsr_params.yaml"
+FAKE_ARGS = ("fake-hsr", "--world", "lab", "--scenario", "occlusion", "--seed", "4", "--wait-for-subscriber")
+DETECTED_CYCLES = 10
+"""Cycles with the target detected that each phase (before the kill, after the restart) must show."""
+ABSENT_S = 2.5
+"""How long the fake HSR stays dead."""
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env.update(ROS_ENV)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "webui.cli", *args]
+
+
+def _snapshots(log: Path) -> list:
+    from hsr_bridge.runlog import read_run
+
+    if not log.exists() or log.stat().st_size == 0:
+        return []
+    try:
+        return read_run(log).snapshots  # also reads a log that is still being written
+    except ValueError:  # not even the header is out yet
+        return []
+
+
+def _detected(snap) -> bool:
+    return snap.target_detected and any(d.label == "target" for d in snap.detections)
+
+
+def _wait_for(cond, timeout_s: float, *procs: subprocess.Popen) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if any(p.poll() is not None for p in procs):
+            return False
+        if cond():
+            return True
+        time.sleep(0.3)
+    return False
+
+
+class _TwistListener:
+    """Records (wall time, vx, vy, wz) of every Twist on the base's cmd_vel topic, spun in a thread."""
+
+    def __init__(self, topic: str) -> None:
+        import rclpy
+        from geometry_msgs.msg import Twist
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import qos_profile_sensor_data
+        from rclpy.signals import SignalHandlerOptions
+
+        self._context = rclpy.Context()
+        rclpy.init(context=self._context, domain_id=int(DOMAIN_ID), signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(f"twist_listener_{os.getpid()}", context=self._context)
+        self.twists: list[tuple[float, float, float, float]] = []
+        self._lock = threading.Lock()
+
+        def on_twist(m: Twist) -> None:
+            with self._lock:
+                self.twists.append((time.time(), m.linear.x, m.linear.y, m.angular.z))
+
+        self.node.create_subscription(Twist, topic, on_twist, qos_profile_sensor_data)  # as the HSR's base does
+        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self._executor.spin()
+        except Exception:  # shutdown while spinning
+            pass
+
+    def between(self, t0: float, t1: float) -> list[tuple[float, float, float, float]]:
+        with self._lock:
+            return [tw for tw in self.twists if t0 <= tw[0] < t1]
+
+    def close(self) -> None:
+        import rclpy
+
+        self._executor.shutdown(timeout_sec=1.0)
+        self._thread.join(timeout=2.0)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self._context)
+
+
+def _stop(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 15.0) -> str:
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    return out or ""
+
+
+def test_agent_stops_reconnects_and_resumes_when_the_fake_hsr_is_killed_and_restarted(tmp_path, monkeypatch):
+    """Occlusion scenario, seed 4: the target is in view for the first ~5 s of every (re)start, so
+    both phases are tracking phases. Killed after DETECTED_CYCLES detected cycles, absent ABSENT_S,
+    restarted with the same arguments; the agent is stopped with Ctrl+C after DETECTED_CYCLES more."""
+    from hsr_bridge.ros.params import load_params
+    from hsr_bridge.runlog import read_run
+
+    log = tmp_path / "run.mcap"
+    env = _env()
+    for k, v in ROS_ENV.items():  # the in-process listener joins the same domain, on this machine only
+        monkeypatch.setenv(k, v)
+    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    listener = _TwistListener(load_params(PARAMS).topics.cmd_vel)
+    fakes = [subprocess.Popen(_cli(*FAKE_ARGS), cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)]
+    agent = subprocess.Popen(_cli("run", "--ros", "--params", str(PARAMS), "--world", "lab", "--no-dashboard",
+                                  "--log", str(log), "--duration", "90", "--seed", "4"),
+                             cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    agent_pid = agent.pid
+    fake_out = []
+    try:
+        tracked = _wait_for(lambda: sum(map(_detected, _snapshots(log))) >= DETECTED_CYCLES, 30.0, agent, fakes[0])
+        assert tracked, f"the agent never tracked the first fake: {len(_snapshots(log))} cycles logged"
+        kill_wall = time.time()
+        fakes[0].kill()  # SIGKILL: no shutdown, no last message
+        fake_out.append(fakes[0].communicate(timeout=10)[0])
+        assert fakes[0].returncode == -signal.SIGKILL
+        time.sleep(ABSENT_S)
+        assert agent.poll() is None, "the agent died while the fake HSR was gone"
+        restart_wall = time.time()
+        fakes.append(subprocess.Popen(_cli(*FAKE_ARGS), cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
+        resumed = _wait_for(lambda: sum(_detected(s) for s in _snapshots(log) if s.wall_time > restart_wall) >= DETECTED_CYCLES,
+                            30.0, agent, fakes[1])
+        agent_alive = agent.poll() is None
+        stop_wall = time.time()
+        agent_out = _stop(agent)
+    finally:
+        if agent.poll() is None:
+            _stop(agent, signal.SIGKILL)
+        for fake in fakes:
+            if fake.poll() is None:
+                fake_out.append(_stop(fake))
+        listener.close()
+    run = read_run(log)
+    snaps = run.snapshots
+    assert resumed, (f"no tracking after the restart: {sum(s.wall_time > restart_wall for s in snaps)} cycles logged after it\n"
+                     f"{agent_out[-3000:]}")
+    # the same agent process throughout: it never exited before our Ctrl+C, and exited cleanly on it
+    assert agent_alive and agent.pid == agent_pid
+    assert agent.returncode == 0, agent_out[-3000:]
+    assert not run.truncated, run.error  # Ctrl+C closed the log properly
+    assert f"activetrack run: {len(snaps)} cycles" in agent_out, agent_out[-1000:]  # one process wrote every cycle
+    assert [s.cycle for s in snaps] == list(range(len(snaps)))
+
+    before = [s for s in snaps if s.wall_time <= kill_wall]
+    gap = [s for s in snaps if kill_wall < s.wall_time <= restart_wall]
+    after = [s for s in snaps if s.wall_time > restart_wall]
+    assert sum(map(_detected, before)) >= DETECTED_CYCLES
+    # nothing came in while the fake was dead: at most the frame in flight at the kill was consumed
+    assert len(gap) <= 1, [(s.cycle, s.wall_time - kill_wall) for s in gap]
+    assert all(s.command.is_base_zero for s in gap if s.wall_time > kill_wall + 0.5)
+    # frame time (the fake's stamps) has a hole at least as long as the absence, and never runs back
+    ts = [s.t for s in snaps]
+    assert all(b > a for a, b in zip(ts, ts[1:]))
+    assert after[0].t - before[-1].t >= ABSENT_S
+    assert sum(map(_detected, after)) >= DETECTED_CYCLES
+    assert after[0].wall_time - restart_wall < 20.0
+    # the base was stopped: from 1 s after the kill until the restart, only zero twists (or none) went out,
+    # and the last twist before the restart, if any went out after the kill, is a stop
+    quiet = listener.between(kill_wall + 1.0, restart_wall)
+    assert all(tw[1:] == (0.0, 0.0, 0.0) for tw in quiet), quiet
+    since_kill = listener.between(kill_wall, restart_wall)
+    assert since_kill == [] or since_kill[-1][1:] == (0.0, 0.0, 0.0), since_kill
+    # the second fake really is a new simulator (its scenario clock restarted), and the agent logged its truth
+    truth_after = [g for g in run.ground_truth if g.cycle >= after[0].cycle]
+    truth_before = [g for g in run.ground_truth if g.cycle <= before[-1].cycle]
+    assert truth_before and truth_after
+    sim_t = lambda g: g.data["data"]["sim_t"]  # noqa: E731  (the fake's scenario time, in its debug payload)
+    assert sim_t(truth_after[0]) < sim_t(truth_before[-1])
+    assert sim_t(truth_after[-1]) < stop_wall - restart_wall + 1.0
