@@ -208,3 +208,26 @@ def test_an_action_in_a_second_browser_shows_in_the_first(demo, browser, page):
     wait_until(lambda: not demo.agent.last_snapshot.stopped, 60, "resume")
     page.wait_for_function("!document.body.innerText.includes('STOPPED')", timeout=60_000, polling=100)
     other.close()
+
+
+def test_closing_and_reopening_the_browser_keeps_the_state(demo, browser):
+    from tracker.types import SphereOccluder
+
+    name = demo.agent.add_occluder(SphereOccluder(center=(2.0, 1.5, 0.8), radius=0.2, name="reopen_marker"))
+    demo.agent.set_override("track")
+    wait_until(lambda: demo.agent.last_snapshot.override == "track", 60, "override track")
+    first = open_page(browser, demo.url, width=640, height=480)
+    wait_node(first, "/markers/" + name)
+    first.close()                                   # the operator closes the browser ...
+    cycles = demo.runner.cycles
+    wait_until(lambda: demo.runner.cycles >= cycles + 5, 60, "cycles while no browser is open")
+    again = open_page(browser, demo.url, width=640, height=480)   # ... and opens it again
+    try:
+        wait_node(again, "/markers/" + name)        # the marker is still drawn
+        again.wait_for_function("document.body.innerText.includes('OVERRIDE: TRACK')", timeout=60_000, polling=100)
+        assert [o.name for o in demo.agent.occluders] == [name]
+        assert demo.runner._thread.is_alive() and demo.runner.last_error is None
+    finally:
+        again.close()
+        demo.agent.set_override("auto")
+        demo.agent.remove_occluder(name)

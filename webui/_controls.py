@@ -123,6 +123,7 @@ class ControlsView:
         self._authorized: set[int] = set()
         self._accepted: dict[int, Any] = {}   # id(shared input) -> last value an authorized client set
         self._reverting: set[int] = set()
+        self._last_refusal: dict[tuple[int, str], float] = {}
         self._runner = runner
         self._sim = sim
         self._opt = options
@@ -189,10 +190,15 @@ class ControlsView:
                                     hint="Viewers see everything; enter the token to operate. STOP works for everyone.")
         field.on_update(lambda e: self.enter_token(client, field.value))
 
-    def _permit(self, client: Any, what: str) -> bool:
-        """The check every control callback makes; a refused client gets a read-only notification."""
+    def _permit(self, client: Any, what: str, *, quiet_s: float = 0.0) -> bool:
+        """The check every control callback makes; a refused client gets a read-only notification
+        (at most one per ``quiet_s`` for the same client and control: hold callbacks repeat)."""
         if self.is_authorized(client):
             return True
+        now, key = time.monotonic(), (_client_key(client), what)
+        if quiet_s > 0 and now - self._last_refusal.get(key, -1e9) < quiet_s:
+            return False
+        self._last_refusal[key] = now
         self._notify(client, f"{what}: {READ_ONLY}", "STOP works for everyone; everything else needs the token")
         return False
 
@@ -394,7 +400,7 @@ class ControlsView:
 
     def hold_teleop(self, command: Command, *, client: Any = None) -> None:
         """One hold tick: drive with ``command`` until ticks stop for ``release_after_s``."""
-        if not self._permit(client, "teleop"):
+        if not self._permit(client, "teleop", quiet_s=2.0):
             return
         with self._lock:
             self._teleop_deadline = time.monotonic() + self._opt.release_after_s

@@ -35,10 +35,18 @@ What the operator sees (top to bottom of the side panel, then the 3D view):
   (coloured by weight, red = heaviest), estimate (magenta), detection points, occluders the
   tracker uses (orange wireframes), operator markers (orange, with gizmos), true target and
   people (demo).
+
+Access: the dashboard binds 127.0.0.1 by default. Binding any other address needs an operator
+token (viewers without it see everything and control nothing; each browser unlocks itself in its
+own "Operator token" field) or an explicit ``--insecure`` (:func:`bind_error` is the start-up
+check). STOP is always allowed for every browser, token or not: stopping is never harmful, and a
+viewer who sees danger must be able to stop the robot; Resume and every other control need the
+token (see ``webui._controls``).
 """
 
 from __future__ import annotations
 
+import ipaddress
 import logging
 import math
 import threading
@@ -57,7 +65,7 @@ from ._controls import ControlOptions, ControlsView, SimulationControl
 from ._panels import PanelOptions, PanelsView, metrics_markdown
 from ._scene import SceneOptions, SceneView
 
-__all__ = ["Dashboard", "DashboardOptions", "DashboardMode", "cycle_record"]
+__all__ = ["Dashboard", "DashboardOptions", "DashboardMode", "cycle_record", "is_loopback", "bind_error"]
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +86,29 @@ class DashboardOptions:
     scene: SceneOptions = field(default_factory=SceneOptions)
     panels: PanelOptions = field(default_factory=PanelOptions)
     controls: ControlOptions = field(default_factory=ControlOptions)
+
+
+def is_loopback(host: str) -> bool:
+    """True for 127.0.0.0/8, ``::1`` and ``localhost`` (a dashboard only this machine can reach)."""
+    h = str(host).strip().strip("[]").lower()
+    if h in ("localhost", "localhost."):
+        return True
+    try:
+        return ipaddress.ip_address(h).is_loopback
+    except ValueError:
+        return False
+
+
+def bind_error(host: str, token: str | None, insecure: bool) -> str | None:
+    """Why the dashboard must not start on ``host`` (None: it may).
+
+    A non-loopback address needs an operator token or an explicit ``insecure``.
+    """
+    if is_loopback(host) or token or insecure:
+        return None
+    return (f"refusing to bind the dashboard to {host!r} without an operator token: anyone who can reach it "
+            "could drive the robot. Pass --token TOKEN (or set ACTIVETRACK_TOKEN) so that only browsers that "
+            "enter it operate, or --insecure to let every browser operate.")
 
 
 def cycle_record(snapshot: Snapshot, truth: Any = None) -> CycleRecord:
@@ -111,6 +142,8 @@ class Dashboard:
         truth_fn: returns the current ground truth (demo) or None.
         with_truth: show ground truth (true target, people, true distance); default: demo mode or a truth_fn.
         title: page title.
+        operator_token: with a token, only browsers that entered it operate (STOP works for all);
+            None: every browser operates (a loopback-only dashboard).
     """
 
     def __init__(self, server: Any, runner: Any | None, *, config: TrackerConfig,
@@ -118,7 +151,7 @@ class Dashboard:
                  mode: DashboardMode = "demo", sim: SimulationControl | None = None,
                  truth_fn: Callable[[], Any] | None = None, with_truth: bool | None = None,
                  title: str = "activetrack",
-                 options: DashboardOptions = DashboardOptions()) -> None:
+                 options: DashboardOptions = DashboardOptions(), operator_token: str | None = None) -> None:
         self.server = server
         self.runner = runner
         self.config = config
@@ -152,7 +185,7 @@ class Dashboard:
         if runner is not None and mode != "replay":
             self.controls = ControlsView(server, runner, sim=sim if mode == "demo" else None,
                                          on_truth_toggle=self._set_truth_visible if mode == "demo" else None,
-                                         options=options.controls)
+                                         options=options.controls, operator_token=operator_token)
         self.panels = PanelsView(server.gui, with_truth=self._truth_known, options=options.panels)
         if self.controls is not None:
             self.controls.build()

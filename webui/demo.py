@@ -1,7 +1,11 @@
 """``activetrack demo``: the built-in simulator, the agent and the live dashboard in one process.
 
     activetrack demo [--scenario occlusion] [--world lab] [--seed 0] [--port 8080] [--host 127.0.0.1]
-                     [--method despot|pomcp|greedy|passive] [--log run.mcap]
+                     [--method despot|pomcp|greedy|passive] [--log run.mcap] [--token TOKEN | --insecure]
+
+Binding an address other than loopback needs ``--token`` (default: env ``ACTIVETRACK_TOKEN``;
+browsers without it watch but cannot operate, STOP excepted) or ``--insecure``; otherwise the
+command refuses to start (exit code 2).
 
 Prints the dashboard's URL and runs until Ctrl+C. The simulator runs in real time (speed 1x; the
 dashboard switches 2x, 5x, max, pause, single step, reset, world and scenario).
@@ -11,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import threading
 import time
@@ -138,17 +143,23 @@ class DemoApp:
 def build_demo(*, scenario: str = "occlusion", world: str | None = None, seed: int = 0, host: str = "127.0.0.1",
                port: int = 8080, method: str | None = None, config: TrackerConfig | None = None,
                realtime: bool = True, start: bool = True, options: Any = None,
-               log_path: str | None = None) -> DemoApp:
+               log_path: str | None = None, operator_token: str | None = None, insecure: bool = False) -> DemoApp:
     """Build (and by default start) the simulator, agent, runner and dashboard.
 
     ``options`` is a :class:`webui.dashboard.DashboardOptions` (display rates); defaults if None.
     ``log_path`` records the run (every cycle, ground truth, operator events) for ``activetrack replay``.
+    ``operator_token``: only browsers that enter it operate (STOP excepted); a non-loopback ``host``
+    without a token raises ValueError unless ``insecure``.
     """
     import viser
 
     from tracker.runner import AgentRunner
 
-    from .dashboard import Dashboard, DashboardOptions
+    from .dashboard import Dashboard, DashboardOptions, bind_error
+
+    refusal = bind_error(host, operator_token, insecure)
+    if refusal is not None:
+        raise ValueError(refusal)
 
     config = config or TrackerConfig()
     simulation = DemoSimulation(None, config, world=world, scenario=scenario, seed=seed, method=method,
@@ -166,7 +177,7 @@ def build_demo(*, scenario: str = "occlusion", world: str | None = None, seed: i
     dashboard = Dashboard(server, runner, config=config, world_map=sim.world.world_map(), meshes=sim.world.meshes(),
                           mode="demo", sim=simulation, truth_fn=truth,
                           title=f"activetrack demo · {sim.world.name} / {sim.scenario.name}",
-                          options=options or DashboardOptions())
+                          options=options or DashboardOptions(), operator_token=operator_token or None)
     simulation.dashboard = dashboard
     app = DemoApp(server=server, runner=runner, dashboard=dashboard, simulation=simulation,
                   url=f"http://{host}:{server.get_port()}")
@@ -208,6 +219,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="decision method (default: the config's, despot)")
     p.add_argument("--config", default=None, help="TOML configuration file (default: paper defaults)")
     p.add_argument("--log", default=None, metavar="RUN.mcap", help="record the run for `activetrack replay`")
+    p.add_argument("--token", default=os.environ.get("ACTIVETRACK_TOKEN") or None,
+                   help="operator token: browsers must enter it to operate (STOP excepted); default: $ACTIVETRACK_TOKEN")
+    p.add_argument("--insecure", action="store_true",
+                   help="allow a non-loopback --host without a token (every browser operates)")
     p.add_argument("--exit-after", type=float, default=None, metavar="S", help="quit after S seconds (smoke tests)")
     return p
 
@@ -219,7 +234,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     config = TrackerConfig.load(args.config) if args.config else TrackerConfig()
     try:
         app = build_demo(scenario=args.scenario, world=args.world, seed=args.seed, host=args.host, port=args.port,
-                         method=args.method, config=config, log_path=args.log)
+                         method=args.method, config=config, log_path=args.log, operator_token=args.token,
+                         insecure=args.insecure)
     except (ValueError, FileNotFoundError) as err:
         print(f"activetrack demo: {err}", file=sys.stderr)
         return 2

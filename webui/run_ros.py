@@ -8,6 +8,11 @@ Usage::
 
     activetrack run --ros [--params FILE] [--world W] [--config TOML] [--no-dashboard]
                           [--log RUN.mcap] [--duration S] [--seed N] [--method M] [--port P]
+                          [--host H] [--token TOKEN | --insecure]
+
+A dashboard on a non-loopback ``--host`` needs ``--token`` (default: env ``ACTIVETRACK_TOKEN``;
+browsers without it watch but cannot operate, STOP excepted) or ``--insecure``; otherwise the
+command refuses to start (exit code 2) before it touches the robot.
 
 rclpy is imported only when this command runs (never by ``activetrack --help``).
 """
@@ -16,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import time
 from typing import Any, Sequence
@@ -36,6 +42,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("despot", "pomcp", "greedy", "passive"), default=None, help="decision method")
     p.add_argument("--host", default="127.0.0.1", help="dashboard bind address")
     p.add_argument("--port", type=int, default=8080, help="dashboard port")
+    p.add_argument("--token", default=os.environ.get("ACTIVETRACK_TOKEN") or None,
+                   help="operator token: browsers must enter it to operate (STOP excepted); default: $ACTIVETRACK_TOKEN")
+    p.add_argument("--insecure", action="store_true",
+                   help="allow a non-loopback --host without a token (every browser operates)")
     return p
 
 
@@ -71,7 +81,18 @@ def _world(name: str, params: Any) -> tuple[Any, Any]:
 
 
 def start_session(args: argparse.Namespace) -> RosSession:
-    """Build and start everything ``main`` runs (tests use it in-process)."""
+    """Build and start everything ``main`` runs (tests use it in-process).
+
+    Raises ValueError (before anything starts) for a dashboard on a non-loopback host without a
+    token or ``insecure``.
+    """
+    token = getattr(args, "token", None) or None
+    if not args.no_dashboard:
+        from webui.dashboard import bind_error
+
+        refusal = bind_error(args.host, token, bool(getattr(args, "insecure", False)))
+        if refusal is not None:
+            raise ValueError(refusal)
     from hsr_bridge.ros.params import load_params
     from hsr_bridge.ros.ros_robot import RosRobot
     from tracker.agent import TrackerAgent
@@ -102,7 +123,7 @@ def start_session(args: argparse.Namespace) -> RosSession:
 
         server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
         dashboard = Dashboard(server, runner, config=config, world_map=world_map, meshes=world.meshes() if world else None,
-                              mode="ros", truth_fn=truth_fn, title="activetrack · ROS 2")
+                              mode="ros", truth_fn=truth_fn, title="activetrack · ROS 2", operator_token=token)
         dashboard.attach()
         url = f"http://{args.host}:{server.get_port()}"
     runner.start()
