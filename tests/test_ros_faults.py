@@ -130,31 +130,40 @@ def _stop(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 15.
 
 
 def test_agent_stops_reconnects_and_resumes_when_the_fake_hsr_is_killed_and_restarted(tmp_path, monkeypatch):
-    """Occlusion scenario, seed 4: the target is in view for the first ~5 s of every (re)start, so
-    both phases are tracking phases. Killed after DETECTED_CYCLES detected cycles, absent ABSENT_S,
-    restarted with the same arguments; the agent is stopped with Ctrl+C after DETECTED_CYCLES more."""
+    """Occlusion scenario, seed 4: the agent tracks the target for ~5 s, then the box hides it and the
+    agent drives the base (active move). The fake is killed while the base is driven (so a stop is
+    needed), stays dead ABSENT_S and is restarted with the same arguments: its scenario starts over
+    with the target in view, and the agent must track it again. Ctrl+C ends the agent."""
     from hsr_bridge.ros.params import load_params
     from hsr_bridge.runlog import read_run
 
+    params = load_params(PARAMS)
     log = tmp_path / "run.mcap"
     env = _env()
     for k, v in ROS_ENV.items():  # the in-process listener joins the same domain, on this machine only
         monkeypatch.setenv(k, v)
     monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
-    listener = _TwistListener(load_params(PARAMS).topics.cmd_vel)
+    listener = _TwistListener(params.topics.cmd_vel)
     fakes = [subprocess.Popen(_cli(*FAKE_ARGS), cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)]
     agent = subprocess.Popen(_cli("run", "--ros", "--params", str(PARAMS), "--world", "lab", "--no-dashboard",
                                   "--log", str(log), "--duration", "90", "--seed", "4"),
                              cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     agent_pid = agent.pid
-    fake_out = []
+
+    def driving_after_tracking() -> bool:
+        recent = listener.between(time.time() - 0.3, time.time() + 1.0)
+        if not recent or recent[-1][1:] == (0.0, 0.0, 0.0):
+            return False
+        return sum(map(_detected, _snapshots(log))) >= DETECTED_CYCLES
+
+    agent_out = ""
     try:
-        tracked = _wait_for(lambda: sum(map(_detected, _snapshots(log))) >= DETECTED_CYCLES, 30.0, agent, fakes[0])
-        assert tracked, f"the agent never tracked the first fake: {len(_snapshots(log))} cycles logged"
+        moving = _wait_for(driving_after_tracking, 35.0, agent, fakes[0])
         kill_wall = time.time()
+        assert moving, (f"the agent never drove the base after tracking the first fake: {len(_snapshots(log))} cycles, "
+                        f"{sum(map(_detected, _snapshots(log)))} detected, {len(listener.between(0, kill_wall))} twists")
         fakes[0].kill()  # SIGKILL: no shutdown, no last message
-        fake_out.append(fakes[0].communicate(timeout=10)[0])
-        assert fakes[0].returncode == -signal.SIGKILL
+        fakes[0].communicate(timeout=10)
         time.sleep(ABSENT_S)
         assert agent.poll() is None, "the agent died while the fake HSR was gone"
         restart_wall = time.time()
@@ -162,15 +171,15 @@ def test_agent_stops_reconnects_and_resumes_when_the_fake_hsr_is_killed_and_rest
         resumed = _wait_for(lambda: sum(_detected(s) for s in _snapshots(log) if s.wall_time > restart_wall) >= DETECTED_CYCLES,
                             30.0, agent, fakes[1])
         agent_alive = agent.poll() is None
-        stop_wall = time.time()
         agent_out = _stop(agent)
     finally:
         if agent.poll() is None:
-            _stop(agent, signal.SIGKILL)
+            agent_out += _stop(agent, signal.SIGKILL)
         for fake in fakes:
             if fake.poll() is None:
-                fake_out.append(_stop(fake))
+                _stop(fake)
         listener.close()
+    assert fakes[0].returncode == -signal.SIGKILL
     run = read_run(log)
     snaps = run.snapshots
     assert resumed, (f"no tracking after the restart: {sum(s.wall_time > restart_wall for s in snaps)} cycles logged after it\n"
@@ -185,26 +194,34 @@ def test_agent_stops_reconnects_and_resumes_when_the_fake_hsr_is_killed_and_rest
     before = [s for s in snaps if s.wall_time <= kill_wall]
     gap = [s for s in snaps if kill_wall < s.wall_time <= restart_wall]
     after = [s for s in snaps if s.wall_time > restart_wall]
+    # before the kill: tracking, then driving
     assert sum(map(_detected, before)) >= DETECTED_CYCLES
+    assert any(not s.command.is_base_zero for s in before)
     # nothing came in while the fake was dead: at most the frame in flight at the kill was consumed
     assert len(gap) <= 1, [(s.cycle, s.wall_time - kill_wall) for s in gap]
     assert all(s.command.is_base_zero for s in gap if s.wall_time > kill_wall + 0.5)
+    # the base was driven up to the kill, then stopped: a zero twist went out, the last twist before the
+    # restart is a zero, and from 1 s after the kill only zeros (or nothing) went out
+    driving = listener.between(kill_wall - 0.5, kill_wall)
+    assert any(tw[1:] != (0.0, 0.0, 0.0) for tw in driving), driving
+    since_kill = listener.between(kill_wall, restart_wall)
+    assert since_kill and since_kill[-1][1:] == (0.0, 0.0, 0.0), since_kill
+    first_zero = next(tw[0] for tw in since_kill if tw[1:] == (0.0, 0.0, 0.0))
+    assert first_zero - kill_wall <= params.command.odom_stale_s + 0.3, first_zero - kill_wall
+    quiet = listener.between(kill_wall + 1.0, restart_wall)
+    assert all(tw[1:] == (0.0, 0.0, 0.0) for tw in quiet), quiet
     # frame time (the fake's stamps) has a hole at least as long as the absence, and never runs back
     ts = [s.t for s in snaps]
     assert all(b > a for a, b in zip(ts, ts[1:]))
     assert after[0].t - before[-1].t >= ABSENT_S
+    # after the restart: the same agent tracks the new fake's target
     assert sum(map(_detected, after)) >= DETECTED_CYCLES
-    assert after[0].wall_time - restart_wall < 20.0
-    # the base was stopped: from 1 s after the kill until the restart, only zero twists (or none) went out,
-    # and the last twist before the restart, if any went out after the kill, is a stop
-    quiet = listener.between(kill_wall + 1.0, restart_wall)
-    assert all(tw[1:] == (0.0, 0.0, 0.0) for tw in quiet), quiet
-    since_kill = listener.between(kill_wall, restart_wall)
-    assert since_kill == [] or since_kill[-1][1:] == (0.0, 0.0, 0.0), since_kill
-    # the second fake really is a new simulator (its scenario clock restarted), and the agent logged its truth
-    truth_after = [g for g in run.ground_truth if g.cycle >= after[0].cycle]
-    truth_before = [g for g in run.ground_truth if g.cycle <= before[-1].cycle]
-    assert truth_before and truth_after
-    sim_t = lambda g: g.data["data"]["sim_t"]  # noqa: E731  (the fake's scenario time, in its debug payload)
-    assert sim_t(truth_after[0]) < sim_t(truth_before[-1])
-    assert sim_t(truth_after[-1]) < stop_wall - restart_wall + 1.0
+    # the logged truth always belongs to the cycle's frame (never the dead fake's last truth) ...
+    slop = params.sync.state_slop_s
+    stale = [(g.cycle, g.t, g.data["t"]) for g in run.ground_truth if abs(g.data["t"] - g.t) > slop]
+    assert stale == [], stale
+    # ... and shows that the second fake is a new simulator whose scenario clock started over
+    sim_t = {g.cycle: g.data["data"]["sim_t"] for g in run.ground_truth}  # the fake's scenario time
+    t_before = [sim_t[s.cycle] for s in before if s.cycle in sim_t]
+    t_after = [sim_t[s.cycle] for s in after if s.cycle in sim_t]
+    assert len(t_after) >= len(after) - 2 and t_after[0] < min(1.0, t_before[-1] - ABSENT_S)

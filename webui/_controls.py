@@ -45,6 +45,8 @@ _OVERRIDE_LABEL = {v: k for k, v in OVERRIDE_CHOICES.items()}
 SCENARIO_WORLD = "(the scenario's world)"
 SPEEDS: dict[str, float] = {"1x": 1.0, "2x": 2.0, "5x": 5.0, "max": float("inf")}
 READ_ONLY = "read-only: enter the operator token"
+_ACCESS_TEXT = {False: "**Read-only** (STOP works for everyone): enter the operator token to operate",
+                True: "**Operator**: controls unlocked for this browser"}
 
 MarkerShape = Literal["sphere", "box"]
 
@@ -124,6 +126,7 @@ class ControlsView:
         self._accepted: dict[int, Any] = {}   # id(shared input) -> last value an authorized client set
         self._reverting: set[int] = set()
         self._last_refusal: dict[tuple[int, str], float] = {}
+        self._access_lines: dict[int, Any] = {}   # client key -> its own "read-only / operator" line
         self._runner = runner
         self._sim = sim
         self._opt = options
@@ -145,7 +148,7 @@ class ControlsView:
         self._stop_teleop_thread = threading.Event()
         if self._token is not None:
             server.on_client_connect(self._add_token_field)
-            server.on_client_disconnect(lambda client: self._authorized.discard(_client_key(client)))
+            server.on_client_disconnect(self._forget_client)
         self.build_safety()
 
     def build_safety(self) -> None:
@@ -170,25 +173,39 @@ class ControlsView:
         return self._token is None or client is None or _client_key(client) in self._authorized
 
     def enter_token(self, client: Any, token: str) -> bool:
-        """A browser typed ``token``: the right one authorizes that client, any other revokes it."""
+        """A browser typed ``token``: the right one authorizes that client, any other revokes it.
+
+        The field updates as the operator types, so a wrong (partial) token only shows in the
+        browser's access line; the unlock itself is also notified.
+        """
         if self._token is None or client is None:
             return True
         ok = hmac.compare_digest(str(token).encode("utf-8"), self._token)
         key = _client_key(client)
+        was = key in self._authorized
         if ok:
             self._authorized.add(key)
-            self._notify(client, "operator", "controls unlocked for this browser", color="green", refusal=False)
+            if not was:
+                self._notify(client, "operator", "controls unlocked for this browser", color="green", refusal=False)
         else:
             self._authorized.discard(key)
-            if token:
-                self._notify(client, "operator token", "wrong token: this browser stays read-only")
+        status = self._access_lines.get(key)
+        if status is not None:
+            status.content = _ACCESS_TEXT[ok]
         return ok
 
     def _add_token_field(self, client: Any) -> None:
-        """Each browser gets its own token field (client-specific GUI: nobody else sees what it types)."""
-        field = client.gui.add_text("Operator token", initial_value="", order=-1.0,
+        """Each browser gets its own token field and access line (client-specific GUI: nobody else sees them)."""
+        key = _client_key(client)
+        field = client.gui.add_text("Operator token", initial_value="", order=-2.0,
                                     hint="Viewers see everything; enter the token to operate. STOP works for everyone.")
+        self._access_lines[key] = client.gui.add_markdown(_ACCESS_TEXT[key in self._authorized], order=-1.0)
         field.on_update(lambda e: self.enter_token(client, field.value))
+
+    def _forget_client(self, client: Any) -> None:
+        key = _client_key(client)
+        self._authorized.discard(key)
+        self._access_lines.pop(key, None)
 
     def _permit(self, client: Any, what: str, *, quiet_s: float = 0.0) -> bool:
         """The check every control callback makes; a refused client gets a read-only notification
@@ -475,9 +492,10 @@ class ControlsView:
         def on_update(event: Any) -> None:
             if self._syncing:
                 return
-            if not self.is_authorized(event.client):
+            actor = _actor(event)
+            if not self.is_authorized(actor):
                 if getattr(event, "phase", "end") == "end":
-                    self._permit(event.client, "move marker")   # notify once per drag, at release
+                    self._permit(actor, "move marker")          # notify once per drag, at release
                 self.sync_markers(force=True)                  # the gizmo goes back to the agent's marker
                 return
             pos = tuple(float(v) for v in event.target.position)
@@ -554,6 +572,25 @@ class ControlsView:
 
     def close(self) -> None:
         self._stop_teleop_thread.set()
+
+
+class _GoneClient:
+    """A browser viser could not resolve any more (a gizmo event after its tab closed): known by id only."""
+
+    def __init__(self, client_id: int) -> None:
+        self.client_id = client_id
+
+    def add_notification(self, **_: Any) -> None:
+        pass
+
+
+def _actor(event: Any) -> Any:
+    """Who acted: the event's client; a browser event whose client is gone still counts as that browser."""
+    client = getattr(event, "client", None)
+    client_id = getattr(event, "client_id", None)
+    if client is None and client_id is not None:
+        return _GoneClient(int(client_id))
+    return client
 
 
 def _client_key(client: Any) -> int:

@@ -545,13 +545,19 @@ class RosRobot:
             self._logger.warning(f"no messages after {self.params.liveness.startup_wait_s:.0f} s on: {', '.join(silent)}")
 
     def ground_truth(self) -> GroundTruth | None:
-        """Ground truth from the fake HSR's debug topic nearest the last observed frame (None on a real robot)."""
+        """Ground truth from the fake HSR's debug topic nearest the last observed frame (None on a real robot).
+
+        None when the nearest is further than ``sync.state_slop_s`` from that frame: after the fake HSR
+        was restarted, its first frames can be observed before their truth arrives, and the truth left
+        over from the dead simulator (seconds older, another scenario clock) must not be paired with them.
+        """
         with self._lock:
             if not self._truth:
                 return None
             if self._last_frame_t is None:
                 return self._truth[-1]
-            return min(self._truth, key=lambda g: abs(g.t - self._last_frame_t))
+            near = min(self._truth, key=lambda g: abs(g.t - self._last_frame_t))
+            return near if abs(near.t - self._last_frame_t) <= self.params.sync.state_slop_s else None
 
     def close(self) -> None:
         """Stop the base (zero twists), destroy the node, shut rclpy down if this robot started it."""
