@@ -2,7 +2,7 @@
 
 Prints the mean discounted return +/- standard error over seeded runs, trials per step, and beside
 it the published AR-DESPOT figure (1 s per step, NIPS 2013 / JAIR 2017) and the reference C++
-DESPOT figure measured at the same time per step (shared/reference/anchors.md), where one exists.
+DESPOT figure measured at the same time per step (the reference C++ AdaCompNUS/despot run on this kind of 2-core machine), where one exists.
 
 The time per step is **process CPU time of the tree search alone** (sampling the scenarios, the
 root's bounds and the belief update are outside it), as in the reference's figures. The machine is

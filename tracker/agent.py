@@ -1,6 +1,6 @@
 """The tracking agent: one cycle per perception frame, from camera frame to robot command.
 
-One call of :meth:`TrackerAgent.step` follows ``shared/DESIGN.md``:
+One call of :meth:`TrackerAgent.step` follows the README ("How it works"):
 
 1. features Theta from the frame (eq. 28-31),
 2. context belief b(s) (eq. 22-23; transitions only when an action completes, eq. 27),

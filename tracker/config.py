@@ -444,7 +444,7 @@ class ExecutorConfig(_Section):
 
 @dataclass(frozen=True)
 class RobotLimits(_Section):
-    """Joint, velocity and acceleration limits of the HSR (shared/reference/hsr_ros2.md)."""
+    """Joint, velocity and acceleration limits of the HSR (Toyota's published HSR ROS 2 interfaces and URDF)."""
 
     pan_min: float = -3.84
     pan_max: float = 1.75

@@ -13,7 +13,7 @@ detector front end live in :class:`RosParams`; the robot's kinematic limits are 
 
 (any top-level node name, ``/**`` included; nested tables or dotted keys such as
 ``topics.odometry``). Unknown keys raise :class:`ParamsError` naming the dotted key. Defaults are
-from shared/reference/hsr_ros2.md. No rclpy here.
+from Toyota's published HSR ROS 2 interfaces. No rclpy here.
 """
 
 from __future__ import annotations
