@@ -364,7 +364,7 @@ class PlannerConfig(_Section):
     """Default-policy rollouts run this many steps, then add the exact value of repeating one
     fixed action (still a valid lower bound); 0 rolls out to depth D. Short rollouts buy many
     more trials within the budget."""
-    search_budget_share: float = field(default=0.97, metadata=_range(0.0, 1.0, lo_open=True))
+    search_budget_share: float = field(default=0.9, metadata=_range(0.0, 1.0, lo_open=True))
     """Share of time_budget_s given to the tree search; the rest covers sampling and the result."""
     grid_resolution: float = field(default=0.5, metadata=_range(0.05))
     """Cell size (m) of the 2D grid of robot and target cells in the context POMDP states."""
