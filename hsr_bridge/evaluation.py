@@ -26,8 +26,7 @@ import numpy as np
 
 from tracker.agent import TrackerAgent
 from tracker.config import TrackerConfig
-from tracker.metrics import CycleRecord, Metrics, compute_metrics
-from tracker.types import Context
+from tracker.metrics import CycleRecord, compute_metrics
 
 from .sim import SimulatedHSR, load_scenario, load_world
 

@@ -429,7 +429,7 @@ def test_demo_draws_simulator_meshes_and_toggleable_truth(demo_app):
 
 def test_demo_run_controls_pause_speed_and_switch_world(demo_app):
     app = demo_app
-    c, sim_ctl = app.dashboard.controls, app.simulation
+    c = app.dashboard.controls
     app.runner.cycle()
     c.speed.value = "5x"
     assert app.sim.speed == 5.0

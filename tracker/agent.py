@@ -28,6 +28,7 @@ import numpy as np
 
 from .config import TrackerConfig
 from .context import ContextEstimator
+from .context_pomdp import ContextPlanner, PlanningInput
 from .executors import Executor, ExecutorInput, make_executor
 from .features import FeatureExtractor, Features
 from .information import information_gain
@@ -103,8 +104,6 @@ class TrackerAgent:
         self.safety = SafetyLayer(config)
         self._planner = None
         if self.method in ("despot", "pomcp"):
-            from .context_pomdp import ContextPlanner
-
             self._planner = ContextPlanner(config, self._rng, method=self.method)
         self._reset_state()
 
@@ -129,7 +128,6 @@ class TrackerAgent:
         self._last_seen_t: float | None = None
         self._seen_streak = 0
         self._failed = False
-        self._prev_command = Command()
         self._prev_context: Context | None = None
         self._held_detections: list[np.ndarray] = []
         self._people_occluders: tuple[BoxOccluder, ...] = ()
@@ -282,7 +280,8 @@ class TrackerAgent:
                 cov = self.config.sensor.detection_variance
             else:
                 q = frame.q
-                mean = np.array([q.x + 2.0 * math.cos(q.theta), q.y + 2.0 * math.sin(q.theta), 0.8])
+                ahead, height = self.config.agent.initial_guess
+                mean = np.array([q.x + ahead * math.cos(q.theta), q.y + ahead * math.sin(q.theta), height])
                 cov = self.config.agent.initial_variance
             self.filter = ParticleFilter(self.config, self._rng, initial_mean=mean, initial_cov=cov)
         return self.filter
@@ -414,16 +413,17 @@ class TrackerAgent:
 
     def _info_gain_per_action(self, q: np.ndarray, estimate: np.ndarray, people: np.ndarray, intrinsics, occluders) -> np.ndarray:
         """IG (eq. 17) of the view each action leads to: Track looks at the estimate from here,
-        ActiveMove is q*, Search looks at the nearest person (or turns away a quarter turn)."""
+        ActiveMove is q*, Search looks around the nearest person (or turns away by search_view_turn)."""
         views = np.repeat(q[None], 3, axis=0)
         views[Action.TRACK, 3:5] = look_at_angles(q, estimate, self.config.head)
         if self._q_star is not None:
             views[Action.ACTIVE_MOVE] = self._q_star
         if len(people):
             nearest = people[np.argmin(np.hypot(people[:, 0] - q[0], people[:, 1] - q[1]))]
-            views[Action.SEARCH, 3:5] = look_at_angles(q, np.array([nearest[0], nearest[1], 0.7]), self.config.head)
+            look_z = self.config.executor.search_table_height
+            views[Action.SEARCH, 3:5] = look_at_angles(q, np.array([nearest[0], nearest[1], look_z]), self.config.head)
         else:
-            views[Action.SEARCH, 2] += math.pi / 2
+            views[Action.SEARCH, 2] += self.config.agent.search_view_turn
         lim = self.config.limits
         views[:, 3] = np.clip(views[:, 3], lim.pan_min, lim.pan_max)
         views[:, 4] = np.clip(views[:, 4], lim.tilt_min, lim.tilt_max)
@@ -443,8 +443,6 @@ class TrackerAgent:
                 return Action.TRACK
             self._select_view(q, estimate, occluders, frame)
             return Action.ACTIVE_MOVE
-        from .context_pomdp import PlanningInput
-
         self._select_view(q, estimate, occluders, frame)
         ig = self._info_gain_per_action(q, estimate, features.people, frame.intrinsics, occluders)
         decision = self._planner.decide(
@@ -587,7 +585,6 @@ class TrackerAgent:
         command, reasons = self.safety.filter(command, t=frame.t, q=q, scan=frame.scan)
         # Routine limit clamps happen every cycle; only what the operator should see goes in the notes.
         events.extend(r for r in reasons if " limited to " not in r)
-        self._prev_command = command
 
         weights = pf.belief.weights()
         snap = Snapshot(

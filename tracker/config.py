@@ -519,7 +519,9 @@ class AgentConfig(_Section):
     max_cycle_dt: float = field(default=1.0, metadata=_range(0.0, lo_open=True))
     """Longer gaps between frames are treated as this long in the prediction (after a dropout)."""
     initial_variance: float = field(default=1.0, metadata=_range(0.0, lo_open=True))
-    """Variance (m^2) of the particle cloud seeded before the first detection, 2 m in front of the robot."""
+    """Variance (m^2) of the particle cloud seeded before the first detection ..."""
+    initial_guess: tuple[float, float] = field(default=(2.0, 0.8), metadata=_range(0.0, 10.0))
+    """... around this point: (distance ahead of the robot, height) in m."""
     gate_mahalanobis: float = field(default=4.0, metadata=_range(0.0, lo_open=True))
     """A target detection farther than this (Mahalanobis, against the particle cloud inflated by
     the detection variance) is held back until it is confirmed (a guard against false positives)."""
@@ -533,6 +535,9 @@ class AgentConfig(_Section):
     """A detected person hides what is behind a box this wide (half-width, m) ..."""
     person_height: float = field(default=1.6, metadata=_range(0.0, lo_open=True))
     """... and this tall (m)."""
+    search_view_turn: float = field(default=math.pi / 2, metadata=_range(-math.pi, math.pi))
+    """With no person known, Search's information gain (for the planner) is that of the view this
+    far (rad) turned from the current heading."""
     marker_min_robot_distance: float = field(default=0.35, metadata=_range(0.0))
     """An operator's occlusion marker must keep this far (m) from the robot's base centre."""
 

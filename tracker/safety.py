@@ -30,7 +30,6 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass
 from typing import Callable, Literal, Sequence
 
 import numpy as np
