@@ -131,6 +131,9 @@ class TrackerAgent:
         self._prev_context: Context | None = None
         self._held_detections: list[np.ndarray] = []
         self._people_occluders: tuple[BoxOccluder, ...] = ()
+        self._taker: np.ndarray | None = None
+        self._last_seen_point: np.ndarray | None = None
+        self._taker_t = 0.0
         self.last_snapshot: Snapshot | None = None
 
     # ------------------------------------------------------- operator inputs
@@ -351,7 +354,11 @@ class TrackerAgent:
         return dataclasses.replace(features, depth_drop=depth_drop, overlap=overlap)
 
     def _lift_out_of_furniture(self, positions: np.ndarray) -> None:
-        """Particles inside a static obstacle are put on its top surface (in place)."""
+        """Particles outside the world are put back on its edge, those inside a static obstacle
+        on its top surface (in place): the target is in the room, and never inside furniture."""
+        x0, x1, y0, y1 = self.world.bounds
+        np.clip(positions[:, 0], x0, x1, out=positions[:, 0])
+        np.clip(positions[:, 1], y0, y1, out=positions[:, 1])
         z_max = self.config.motion.target_height_range[1]
         lift = self.config.motion.surface_clearance
         for box in self.world.obstacles:
@@ -379,6 +386,36 @@ class TrackerAgent:
         """(N,) the particles this frame could see (fig. 3's S2, depth and occluders considered)."""
         return visible(pf.belief.positions, pose, frame.intrinsics, self.config.sensor,
                        self._occluders_for_frame(frame), depth=frame.depth)
+
+    def _update_taker(self, features: Features, t: float, *, confirmed: bool) -> np.ndarray:
+        """The person who may have taken the target: (1, 3) or (0, 3).
+
+        "Objects cannot move by themselves but only by nearby people" (section 1): while the
+        target is lost, a person seen within ``taker_radius`` of where it was last seen (confirmed
+        by ``success_frames`` detections in a row) is taken
+        as the one who has it, and followed from frame to frame by nearest neighbour (gate
+        growing at ``taker_speed``). The Disappearance prediction (eq. 37), the Search executor
+        and the planner use this person only; people elsewhere in the room had nothing to do
+        with it (a target whisked out of view is searched for where it went, not at them).
+        """
+        cfg = self.config.agent
+        people = np.asarray(features.people, dtype=np.float64).reshape(-1, 3)
+        if confirmed or self._last_seen_point is None:
+            self._taker = None  # the target is back (a single, possibly false, detection is not enough)
+            return np.zeros((0, 3))
+        if len(people):
+            if self._taker is None:
+                d = np.hypot(*(people[:, :2] - self._last_seen_point[:2]).T)
+                if d.min() <= cfg.taker_radius:
+                    self._taker, self._taker_t = people[int(np.argmin(d))].copy(), t
+            else:
+                d = np.hypot(*(people[:, :2] - self._taker[:2]).T)
+                gate = cfg.taker_radius + cfg.taker_speed * (t - self._taker_t)
+                if d.min() <= gate:
+                    self._taker, self._taker_t = people[int(np.argmin(d))].copy(), t
+        if self._taker is None or t - self._taker_t > cfg.taker_memory_s:
+            return np.zeros((0, 3))  # unseen for a while: scan for them again (and re-associate)
+        return self._taker[None].copy()
 
     def _set_people_occluders(self, people: np.ndarray) -> None:
         r, h = self.config.agent.person_radius, self.config.agent.person_height
@@ -429,7 +466,7 @@ class TrackerAgent:
         views[:, 4] = np.clip(views[:, 4], lim.tilt_min, lim.tilt_max)
         return information_gain(self.filter.belief, camera_poses(views, self.config.head), intrinsics, self.config.sensor, occluders)
 
-    def _choose_action(self, frame: Frame, features: Features, estimate: np.ndarray, occluders) -> Action:
+    def _choose_action(self, frame: Frame, features: Features, estimate: np.ndarray, occluders, taker: np.ndarray) -> Action:
         q = frame.q.as_array()
         if self._override in _OVERRIDE_ACTION:
             action = _OVERRIDE_ACTION[self._override]
@@ -444,7 +481,7 @@ class TrackerAgent:
             self._select_view(q, estimate, occluders, frame)
             return Action.ACTIVE_MOVE
         self._select_view(q, estimate, occluders, frame)
-        ig = self._info_gain_per_action(q, estimate, features.people, frame.intrinsics, occluders)
+        ig = self._info_gain_per_action(q, estimate, taker, frame.intrinsics, occluders)
         decision = self._planner.decide(
             PlanningInput(
                 context_belief=self.context.belief.copy(),
@@ -452,7 +489,7 @@ class TrackerAgent:
                 weights=self.filter.belief.weights(),
                 q=q,
                 q_star=self._q_star,
-                people=features.people,
+                people=taker,
                 info_gain=ig,
                 world=self.world,
             )
@@ -483,16 +520,19 @@ class TrackerAgent:
         features = self._gate_target(self.features.extract(frame))
         events.extend(features.rejected)
         self._set_people_occluders(np.asarray(features.people, dtype=np.float64).reshape(-1, 3))
-        theta = features.as_array()
+        # The failure clock restarts on a confirmed re-detection only (success_frames in a row),
+        # so that a stray false positive cannot keep a lost target "found".
+        self._seen_streak = self._seen_streak + 1 if features.target else 0
+        confirmed = self._seen_streak >= cfg.executor.success_frames
+        taker = self._update_taker(features, frame.t, confirmed=confirmed)
+        if confirmed or self._last_seen_t is None:
+            self._last_seen_t = frame.t
+            if features.target_point is not None:
+                self._last_seen_point = np.asarray(features.target_point, dtype=np.float64)
         pf = self._ensure_filter(frame, features)
         pose = camera_pose(q, cfg.head)
         features = self._occlusion_evidence(features, frame, pose)
         theta = features.as_array()
-        # The failure clock restarts on a confirmed re-detection only (success_frames in a row),
-        # so that a stray false positive cannot keep a lost target "found".
-        self._seen_streak = self._seen_streak + 1 if features.target else 0
-        if self._seen_streak >= cfg.executor.success_frames or self._last_seen_t is None:
-            self._last_seen_t = frame.t
 
         # 2. context belief (eq. 22-23, 27).
         completed = self._status in ("succeeded", "failed")
@@ -518,7 +558,7 @@ class TrackerAgent:
             velocity=self._velocity.copy(),
             occluder_points=np.array(occluder_points).reshape(-1, 3),
             camera_position=pose[:3, 3].copy(),
-            people=np.asarray(features.people, dtype=np.float64).reshape(-1, 3),
+            people=taker,
             last_estimate=pf.estimate(),
         )
         pf.predict(self._context_belief_for_motion(), dt, mctx)
@@ -551,20 +591,20 @@ class TrackerAgent:
         if self._prev_context is None or context_changed:
             self._prev_context = most_likely
         inp = ExecutorInput(t=frame.t, q=q, features=features, estimate=estimate, q_star=self._q_star,
-                            people=features.people, world=self.world)
+                            people=taker, world=self.world)
         planner_failed = False
         if self._failed or self._override == "stop":
             command, self._status = Command.stop(), "idle"
         else:
             if replan:
                 try:
-                    action = self._choose_action(frame, features, estimate, occluders)
+                    action = self._choose_action(frame, features, estimate, occluders, taker)
                 except Exception as err:  # a planner fault must not take the robot with it
                     events.append(f"planner error ({type(err).__name__}: {err}); base stopped, falling back to Track")
                     action = Action.TRACK
                     planner_failed = True
                 inp = ExecutorInput(t=frame.t, q=q, features=features, estimate=estimate, q_star=self._q_star,
-                                    people=features.people, world=self.world)
+                                    people=taker, world=self.world)
                 if action != self._action or completed or self._executor is None:
                     self._executor = make_executor(action, cfg)
                     self._executor.start(frame.t, inp)

@@ -535,6 +535,14 @@ class AgentConfig(_Section):
     """A detected person hides what is behind a box this wide (half-width, m) ..."""
     person_height: float = field(default=1.6, metadata=_range(0.0, lo_open=True))
     """... and this tall (m)."""
+    taker_radius: float = field(default=1.5, metadata=_range(0.0))
+    """A person seen within this distance (m) of where the lost target was last seen is taken to
+    have it (the Disappearance context's person, eq. 37) ..."""
+    taker_speed: float = field(default=1.5, metadata=_range(0.0))
+    """... and is followed by nearest neighbour within a gate growing at this speed (m/s)."""
+    taker_memory_s: float = field(default=3.0, metadata=_range(0.0))
+    """After this long unseen, the taker's last position is no longer used (Search scans for
+    them again; the next person seen within the gate is taken to be them)."""
     search_view_turn: float = field(default=math.pi / 2, metadata=_range(-math.pi, math.pi))
     """With no person known, Search's information gain (for the planner) is that of the view this
     far (rad) turned from the current heading."""
