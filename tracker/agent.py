@@ -480,6 +480,7 @@ class TrackerAgent:
                 return Action.TRACK
             self._select_view(q, estimate, occluders, frame)
             return Action.ACTIVE_MOVE
+        started = time.perf_counter()  # the planning budget covers the view selection too
         self._select_view(q, estimate, occluders, frame)
         ig = self._info_gain_per_action(q, estimate, taker, frame.intrinsics, occluders)
         decision = self._planner.decide(
@@ -492,7 +493,8 @@ class TrackerAgent:
                 people=taker,
                 info_gain=ig,
                 world=self.world,
-            )
+            ),
+            started_at=started,
         )
         return decision.action
 

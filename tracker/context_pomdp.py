@@ -309,9 +309,16 @@ class ContextPlanner:
         rc = self.to_cells(inp.q[None, :2], inp.world)
         return np.column_stack([ctx, np.repeat(rc, n, axis=0), tc]).astype(np.int64)
 
-    def decide(self, inp: PlanningInput) -> PlanDecision:
-        """Choose the next action; within ``planner.time_budget_s`` wall time unless a trial budget is set."""
-        t0 = time.perf_counter()
+    def decide(self, inp: PlanningInput, *, started_at: float | None = None) -> PlanDecision:
+        """Choose the next action; within ``planner.time_budget_s`` wall time unless a trial budget is set.
+
+        Args:
+            inp: the beliefs and the per-action information gains.
+            started_at: ``time.perf_counter()`` when the decision began, if earlier than this call
+                (the agent's view selection that feeds ``inp``); the budget counts from there, so
+                the whole decision stays within it.
+        """
+        t0 = time.perf_counter() if started_at is None else started_at
         inp = inp.validated()
         pc = self.config.planner
         model = self.build_model(inp)
