@@ -23,6 +23,7 @@ import pytest
 
 pytestmark = pytest.mark.browser
 
+from playwright.sync_api import TimeoutError as PlaywrightTimeoutError  # noqa: E402
 from playwright.sync_api import sync_playwright  # noqa: E402
 
 from tracker.types import Action, Command, Context  # noqa: E402
@@ -86,11 +87,20 @@ def wait_node(page, name: str) -> None:
                            timeout=60_000, polling=100)
 
 
-def choose_override(page, label: str) -> None:
-    page.get_by_label("Override").click(force=True, no_wait_after=True)
+def choose_override(page, label: str, attempts: int = 6) -> None:
+    """Open the Override dropdown and pick ``label``. A click can land while the server is
+    resetting the dropdown (a refused choice) and leave the menu closed, so reopen until it shows."""
     option = page.get_by_role("option", name=label, exact=True)
-    option.wait_for(state="visible", timeout=60_000)
-    option.click(force=True, no_wait_after=True)
+    for _ in range(attempts):
+        page.get_by_label("Override").click(force=True, no_wait_after=True)
+        try:
+            option.wait_for(state="visible", timeout=10_000)
+        except PlaywrightTimeoutError:
+            page.keyboard.press("Escape")
+            continue
+        option.click(force=True, no_wait_after=True)
+        return
+    raise AssertionError(f"the Override dropdown never showed {label!r}")
 
 
 def artifacts_dir(tmp_path_factory) -> Path:
