@@ -35,7 +35,7 @@ from .information import information_gain
 from .kinematics import camera_pose, camera_poses, look_at_angles
 from .motion import MotionContext
 from .particles import ParticleFilter
-from .safety import SafetyLayer
+from .safety import SafetyLayer, is_limit_note
 from .sensor import in_fov, occluded, visible
 from .snapshot import ActionStatus, Override, Snapshot
 from .types import (
@@ -626,7 +626,7 @@ class TrackerAgent:
             command = self._command_override
         command, reasons = self.safety.filter(command, t=frame.t, q=q, scan=frame.scan)
         # Routine limit clamps happen every cycle; only what the operator should see goes in the notes.
-        events.extend(r for r in reasons if " limited to " not in r)
+        events.extend(r for r in reasons if not is_limit_note(r))
 
         weights = pf.belief.weights()
         snap = Snapshot(

@@ -63,6 +63,16 @@ def _pan_within_limits(pan: float, current: float | None, lo: float, hi: float) 
     return lo if d_lo <= d_hi else hi
 
 
+LIMIT_NOTE = " limited to "
+"""Marks the notes of routine limit clamps (speed, yaw rate, acceleration), which happen every
+cycle while the robot accelerates; see :func:`is_limit_note`."""
+
+
+def is_limit_note(note: str) -> bool:
+    """True for a routine clamp note, False for what an operator should see (stops, refusals, NaN)."""
+    return LIMIT_NOTE in note
+
+
 def clamp_command(
     command: Command,
     q: Sequence[float] | np.ndarray,

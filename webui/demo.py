@@ -18,12 +18,13 @@ import logging
 import os
 import sys
 import threading
-import time
 from dataclasses import dataclass
 from typing import Any, Sequence
 
 from tracker.assets import asset_path
 from tracker.config import TrackerConfig
+
+from ._serve import serve_until_interrupted
 
 __all__ = ["DemoApp", "DemoSimulation", "build_demo", "available", "main"]
 
@@ -243,12 +244,8 @@ def main(argv: Sequence[str] | None = None) -> int:
           flush=True)
     if args.log:
         print(f"activetrack demo: recording to {args.log} (play back with `activetrack replay {args.log}`)", flush=True)
-    t0 = time.monotonic()
     try:
-        while args.exit_after is None or time.monotonic() - t0 < args.exit_after:
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        pass
+        serve_until_interrupted(args.exit_after)
     finally:
         app.close()
     return 0

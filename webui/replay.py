@@ -26,6 +26,8 @@ from tracker.config import TrackerConfig
 from tracker.snapshot import Snapshot
 from tracker.types import Action, CameraIntrinsics, Frame, RobotConfiguration, WorldMap
 
+from ._serve import serve_until_interrupted
+
 __all__ = ["ReplayCycle", "ReplayPlayer", "load_cycles", "main"]
 
 log = logging.getLogger(__name__)
@@ -271,12 +273,8 @@ def main(argv: Sequence[str] | None = None) -> int:
           "  (Ctrl+C to quit)", flush=True)
     if not args.paused:
         player.play.value = True
-    t0 = time.monotonic()
     try:
-        while args.exit_after is None or time.monotonic() - t0 < args.exit_after:
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        pass
+        serve_until_interrupted(args.exit_after)
     finally:
         player.close()
         dashboard.close()
