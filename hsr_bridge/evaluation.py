@@ -20,7 +20,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Literal, Sequence
 
 import numpy as np
 
@@ -30,7 +30,8 @@ from tracker.metrics import CycleRecord, compute_metrics
 
 from .sim import SimulatedHSR, load_scenario, load_world
 
-__all__ = ["TrialResult", "run_trial", "run_evaluation", "write_report", "PRESETS", "main"]
+__all__ = ["TrialResult", "run_trial", "run_evaluation", "write_report", "compare_reports", "with_budget", "Budget",
+           "PRESETS", "main"]
 
 METHODS = ("despot", "pomcp", "greedy", "passive")
 SCENARIOS = ("occlusion", "disappearance", "out_of_fov", "mixed")
@@ -47,6 +48,28 @@ PAPER = {
     "sr_track": (0.88, None),
     "sr_search": (0.74, None),
 }
+
+
+Budget = Literal["trials", "wall"]
+"""How the planner's decisions are bounded in an evaluation: ``trials``, the frozen count
+``planner.evaluation_trials`` per decision (reproducible rows, the default); ``wall``, the robot's
+real-time budget ``planner.time_budget_s`` (for latency studies; rows then depend on the machine)."""
+
+TIMING_COLUMNS = ("wall_s", "real_time_factor")
+"""Columns of a trial row that measure the machine, not the tracker; every other column is a
+function of the code, the configuration, the scenario and the seed."""
+
+
+def with_budget(config: TrackerConfig, budget: Budget) -> TrackerConfig:
+    """The configuration an evaluation runs: a fixed trial count per decision, or the wall budget.
+
+    A ``planner.max_trials`` already set in the configuration is kept under ``trials``.
+    """
+    if budget == "wall":
+        return config.replace(planner__max_trials=0)
+    if budget == "trials":
+        return config if config.planner.max_trials > 0 else config.replace(planner__max_trials=config.planner.evaluation_trials)
+    raise ValueError(f"evaluation budget must be 'trials' or 'wall', got {budget!r}")
 
 
 @dataclass(frozen=True)
@@ -168,9 +191,14 @@ def run_evaluation(
     seed: int = 0,
     workers: int = 1,
     progress: bool = True,
+    budget: Budget = "trials",
 ) -> list[TrialResult]:
-    """All trials of a preset; in ``workers`` processes when > 1."""
-    config = config or TrackerConfig()
+    """All trials of a preset; in ``workers`` processes when > 1.
+
+    With ``budget="trials"`` (see :data:`Budget`) the same seeds give the same rows, timing
+    columns aside, whatever the number of workers and the machine's load.
+    """
+    config = with_budget(config or TrackerConfig(), budget)
     jobs = []
     for scenario in preset.scenarios:
         duration = preset.mixed_duration_s if scenario == "mixed" and preset.mixed_duration_s else preset.duration_s
@@ -240,7 +268,8 @@ def _fmt(s) -> str:
     return f"{mean:.2f} ± {sd:.2f} [{lo:.2f}, {hi:.2f}] (n={n})"
 
 
-def write_report(results: list[TrialResult], out: Path, *, command: str, preset_name: str) -> Path:
+def write_report(results: list[TrialResult], out: Path, *, command: str, preset_name: str,
+                 config: TrackerConfig | None = None, budget: Budget = "trials") -> Path:
     """Write report.md, trials.csv, trials.json and the plots into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     scenarios = list(dict.fromkeys(r.scenario for r in results))
@@ -260,6 +289,8 @@ def write_report(results: list[TrialResult], out: Path, *, command: str, preset_
         f"Produced by `{command}` (preset `{preset_name}`), {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.",
         "Simulated HSR (built-in simulator), one seed per trial; criteria as defined in the README "
         "(Evaluation). Cells: mean ± standard deviation [95% interval of the mean] (number of trials with a value).",
+        "",
+        _budget_line(with_budget(config or TrackerConfig(), budget), budget),
         "",
     ]
     total_wall = sum(r.wall_s for r in results)
@@ -283,6 +314,36 @@ def write_report(results: list[TrialResult], out: Path, *, command: str, preset_
     _plot_time_analysis(results, out / "time_analysis.png")
     _plot_success_by_action(results, out / "success_by_action.png")
     return out / "report.md"
+
+
+def compare_reports(a: Path, b: Path) -> list[str]:
+    """Row-by-row differences between two report folders' ``trials.json``, timing columns aside.
+
+    Rows are matched by (scenario, method, seed); a row in one folder only is a difference too.
+    Returns one line per difference (empty when the folders agree exactly).
+    """
+
+    def rows(folder: Path) -> dict[tuple, dict]:
+        data = json.loads((Path(folder) / "trials.json").read_text())
+        return {(r["scenario"], r["method"], r["seed"]): {k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in data}
+
+    ra, rb = rows(a), rows(b)
+    out = [f"{'/'.join(map(str, key))}: only in {a if key in ra else b}" for key in sorted(set(ra) ^ set(rb))]
+    for key in sorted(set(ra) & set(rb)):
+        x, y = ra[key], rb[key]
+        for col in sorted(set(x) | set(y), key=str):
+            if x.get(col, "missing") != y.get(col, "missing"):
+                out.append(f"{'/'.join(map(str, key))}: {col} {x.get(col, 'missing')!r} != {y.get(col, 'missing')!r}")
+    return out
+
+
+def _budget_line(config: TrackerConfig, budget: Budget) -> str:
+    pc = config.planner
+    if budget == "wall":
+        return (f"Planner budget: {pc.time_budget_s:g} s of wall time per decision (`--budget wall`): "
+                "rows depend on this machine and its load.")
+    return (f"Planner budget: {pc.max_trials} trials per decision (`--budget trials`): the same seeds give "
+            "the same rows on any machine, timing columns aside.")
 
 
 def _comparison_lines(results: list[TrialResult], scenarios: list[str]) -> list[str]:
@@ -363,6 +424,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trials", type=int, help="trials per scenario and method")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first trial; trial k uses seed + k")
     parser.add_argument("--workers", type=int, default=1, help="parallel processes")
+    parser.add_argument("--budget", choices=("trials", "wall"), default="trials",
+                        help="planner budget per decision: 'trials' (planner.evaluation_trials, reproducible; default) "
+                             "or 'wall' (planner.time_budget_s of wall time, as on the robot)")
     parser.add_argument("--config", help="TOML configuration file")
     parser.add_argument("--out", default="reports/eval", help="report folder")
     args = parser.parse_args(argv)
@@ -378,9 +442,10 @@ def main(argv: list[str] | None = None) -> int:
             mixed_trials=args.trials or preset.mixed_trials,
         )
     config = TrackerConfig.load(args.config) if args.config else TrackerConfig()
-    results = run_evaluation(preset, config=config, seed=args.seed, workers=max(1, args.workers))
+    results = run_evaluation(preset, config=config, seed=args.seed, workers=max(1, args.workers), budget=args.budget)
     command = "activetrack eval " + " ".join(argv if argv is not None else sys.argv[2:])
-    report = write_report(results, Path(args.out), command=command.strip(), preset_name=name)
+    report = write_report(results, Path(args.out), command=command.strip(), preset_name=name, config=config,
+                          budget=args.budget)
     print(report.read_text())
     print(f"report written to {report.parent}{os.sep}")
     return 0

@@ -104,7 +104,9 @@ class TrackerAgent:
         self.safety = SafetyLayer(config)
         self._planner = None
         if self.method in ("despot", "pomcp"):
-            self._planner = ContextPlanner(config, self._rng, method=self.method)
+            # The planner draws from a stream of its own, spawned from the seed: how many trials
+            # it runs (a wall-clock budget) never shifts the filter's or the view selection's draws.
+            self._planner = ContextPlanner(config, self._rng.spawn(1)[0], method=self.method)
         self._reset_state()
 
     # ------------------------------------------------------------------ state

@@ -360,6 +360,12 @@ class PlannerConfig(_Section):
     """Wall-clock budget of one decision."""
     max_trials: int = field(default=0, metadata=_range(0))
     """If > 0, stop after this many trials (deterministic); 0 means time budget only."""
+    evaluation_trials: int = field(default=50, metadata=_range(1, 1_000_000))
+    """Trials per decision that ``activetrack eval`` gives the planner unless ``--budget wall``:
+    what ``time_budget_s`` bought in the agent on the reference 2-core machine, calibrated once
+    on 2026-12-15 (median 48 trials over the 40 decisions of 60 s despot trials of the five
+    committed scenarios, seed 0; 50-53 in other runs) and then frozen, so that evaluation rows
+    do not depend on the machine, its load or later speed-ups."""
     rollout_depth: int = field(default=3, metadata=_range(0, 1000))
     """Default-policy rollouts run this many steps, then add the exact value of repeating one
     fixed action (still a valid lower bound); 0 rolls out to depth D. Short rollouts buy many
