@@ -16,9 +16,9 @@ import pytest
 
 from hsr_bridge.sim import SimulatedHSR
 from tracker.agent import TrackerAgent
-from tracker.config import TrackerConfig
+from tracker.config import SafetyConfig, TrackerConfig
 from tracker.runner import AgentRunner
-from tracker.safety import SafetyOptions, Watchdog
+from tracker.safety import Watchdog
 from tracker.types import Action, Command, Context, Frame
 
 CFG = TrackerConfig().replace(particles__num_particles=500, particles__ess_threshold=250.0,
@@ -47,7 +47,7 @@ def _setup(seed: int = 3):
     sim = SimulatedHSR("lab", None, CFG, seed=seed)  # static lab: the bottle on the table, in view
     robot = RecordingSim(sim)
     agent = TrackerAgent(CFG, world=sim.world.world_map(), seed=seed)
-    wd = Watchdog(CFG, lambda: robot.command(Command.stop()), options=SafetyOptions(watchdog_period_s=3600.0), clock=lambda: sim.time)
+    wd = Watchdog(CFG, lambda: robot.command(Command.stop()), options=SafetyConfig(watchdog_period_s=3600.0), clock=lambda: sim.time)
     agent.safety.watchdog = wd
     return sim, robot, agent, wd
 
@@ -88,7 +88,7 @@ def test_camera_dropped_for_two_seconds(mode):
         assert wd.trips, "the watchdog did not notice the missing camera"
         t_trip, reason = wd.trips[0]
         assert ("camera stale" in reason or "stalled" in reason)
-        assert t_trip - t_drop <= CFG.agent.input_stale_s + 0.11  # within its threshold (+ one frame)
+        assert t_trip - t_drop <= CFG.safety.input_stale_s + 0.11  # within its threshold (+ one frame)
         # After the trip, every base command that reached the robot is zero.
         late = [c for t, c in robot.commands[n_cmd:] if t > t_trip]
         assert late and all(c.is_base_zero for c in late)
@@ -114,18 +114,19 @@ def test_exception_inside_a_planner_cycle_is_logged_and_a_safe_action_follows():
     sim, robot, agent, wd = _setup(seed=4)
     wd.close()
     agent.safety.watchdog = None
-    if agent._planner is None:
+    planner = getattr(agent.policy, "planner", None)
+    if planner is None:
         pytest.fail("the default method should plan with a POMDP planner")
     for _ in range(10):
         robot.command(agent.step(robot.observe()).command)
-    real_decide = agent._planner.decide
+    real_decide = planner.decide
     calls = {"n": 0}
 
     def failing_decide(*a, **k):
         calls["n"] += 1
         raise RuntimeError("injected planner fault")
 
-    agent._planner.decide = failing_decide
+    planner.decide = failing_decide
     agent.set_override("auto")  # forces a replan at the next cycle
     snap = agent.step(robot.observe())
     robot.command(snap.command)
@@ -135,7 +136,7 @@ def test_exception_inside_a_planner_cycle_is_logged_and_a_safe_action_follows():
     c = snap.command
     assert np.isfinite([c.vx, c.vy, c.wz]).all() and np.hypot(c.vx, c.vy) <= CFG.limits.base_linear_velocity
     # The planner recovers; the agent goes on planning and tracking.
-    agent._planner.decide = real_decide
+    planner.decide = real_decide
     later = []
     for _ in range(15):
         s = agent.step(robot.observe())

@@ -16,13 +16,15 @@ Matrices are indexed [s, s'] (rows: from, columns: to); vectors by :class:`~trac
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
 from .config import ContextConfig, SensorConfig
 from .sensor import depth_coefficient
 from .types import Action, Context, InvalidInputError
 
-__all__ = ["ContextModel", "ContextEstimator"]
+__all__ = ["ContextBelief", "ContextModel", "ContextEstimator"]
 
 NUM_CONTEXTS = len(Context)
 
@@ -184,6 +186,32 @@ def _apply_floor(b: np.ndarray, floor: float | np.ndarray) -> np.ndarray:
     return b
 
 
+class ContextBelief(Protocol):
+    """What the agent asks of a context estimator, whatever it is inside.
+
+    The naive-Bayes recursion of eq. 22-23 (:class:`ContextEstimator`) is one implementation; an
+    oracle fed the true context, or a learned estimator with a memory, are others.
+    """
+
+    @property
+    def belief(self) -> np.ndarray:
+        """(4,) b(s) over (Visible, Occluded, Disappearance, Irrecoverable), summing to 1."""
+        ...
+
+    def step(self, theta, action: Action | None, completed: bool, target_distance: float | None = None,
+             in_view: float | None = None) -> np.ndarray:
+        """Advance one frame with the features Theta (eq. 31) and the running action; returns b(s)."""
+        ...
+
+    def declare(self, context: Context) -> None:
+        """Hold the belief at one context (the failure timeout declares Irrecoverable)."""
+        ...
+
+    def reset(self) -> None:
+        """Back to the initial belief."""
+        ...
+
+
 class ContextEstimator:
     """Holds the context belief and advances it one frame at a time (eq. 22-23, 27).
 
@@ -210,6 +238,12 @@ class ContextEstimator:
 
     def reset(self) -> None:
         self._belief = self.initial_belief()
+
+    def declare(self, context: Context) -> None:
+        """b(s) = 1 on ``context`` and ``belief_floor`` on the others, normalised."""
+        b = np.full(NUM_CONTEXTS, self.model.cfg.belief_floor)
+        b[context] = 1.0
+        self.belief = b / b.sum()
 
     def step(self, theta, action: Action | None, completed: bool, target_distance: float | None = None,
              in_view: float | None = None) -> np.ndarray:

@@ -15,6 +15,7 @@ and the reason is listed in :attr:`Features.rejected`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 from collections import deque
@@ -22,11 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .config import ContextConfig, HeadChain
-from .kinematics import camera_pose
-from .types import CameraIntrinsics, Detection, Frame, InvalidInputError
+from .config import AgentConfig, ContextConfig, HeadChain, TrackerConfig
+from .kinematics import camera_pose, project, world_to_camera
+from .sensor import in_fov, occluded
+from .types import CameraIntrinsics, Detection, Frame, InvalidInputError, Occluder, SphereOccluder
 
-__all__ = ["Features", "FeatureExtractor", "overlap_ratio"]
+__all__ = ["Features", "FeatureExtractor", "DetectionGate", "Sightings", "OcclusionEvidence", "overlap_ratio"]
 
 _KNOWN_LABELS = ("target", "person", "object")
 BBox = tuple[float, float, float, float]
@@ -283,3 +285,146 @@ class FeatureExtractor:
             people=people,
             rejected=tuple(rejected),
         )
+
+
+class DetectionGate:
+    """Holds back a target detection that the belief finds implausible until it is confirmed.
+
+    A single false positive far from the particle cloud would otherwise re-seed the filter and
+    flip the context to Visible; a real re-detection repeats in the next frames. A detection is
+    implausible when its squared Mahalanobis distance to the belief (covariance plus the
+    detection variance) exceeds ``gate_mahalanobis``^2; it passes once ``gate_confirm_frames``
+    such detections in a row lie within ``gate_confirm_distance`` of each other.
+
+    Args:
+        cfg: the agent section (gate parameters).
+        detection_variance: the sensor's detection variance (m^2).
+    """
+
+    def __init__(self, cfg: AgentConfig, detection_variance: float) -> None:
+        self.cfg = cfg
+        self.detection_variance = detection_variance
+        self._held: list[np.ndarray] = []
+
+    def apply(self, features: Features, belief) -> Features:
+        """``features``, or a copy without the target when its detection is held back.
+
+        Args:
+            features: this frame's features.
+            belief: the particle belief before this frame, or None before the first.
+        """
+        if features.target_point is None or belief is None:
+            self._held.clear()
+            return features
+        cfg = self.cfg
+        p = np.asarray(features.target_point, dtype=np.float64)
+        cov = belief.covariance() + self.detection_variance * np.eye(3)
+        diff = p - belief.mean()
+        try:
+            m2 = float(diff @ np.linalg.solve(cov, diff))
+        except np.linalg.LinAlgError:
+            m2 = math.inf
+        if m2 <= cfg.gate_mahalanobis**2:
+            self._held.clear()
+            return features
+        if self._held and np.linalg.norm(p - self._held[-1]) > cfg.gate_confirm_distance:
+            self._held.clear()
+        self._held.append(p)
+        if len(self._held) >= cfg.gate_confirm_frames:
+            self._held.clear()
+            return features
+        return dataclasses.replace(features, target=False, target_point=None, target_bbox=None,
+                                   rejected=features.rejected + ("target detection held back until confirmed",))
+
+
+class Sightings:
+    """The target's sighting history: confirmed re-detections and the last confirmed sighting.
+
+    A re-detection is confirmed by ``success_frames`` detections in a row, so that a stray false
+    positive cannot keep a lost target "found" (the failure clock restarts on confirmed ones only).
+
+    Args:
+        success_frames: detections in a row that confirm a re-detection.
+
+    Attributes:
+        last_seen_t: time of the last confirmed sighting (or of the first frame), None before it.
+        last_seen_point: (3,) where the target was then, or None.
+    """
+
+    def __init__(self, success_frames: int) -> None:
+        self.success_frames = success_frames
+        self.last_seen_t: float | None = None
+        self.last_seen_point: np.ndarray | None = None
+        self._streak = 0
+
+    def update(self, features: Features, t: float) -> bool:
+        """Count this frame's detection; returns whether the target is confirmed seen."""
+        self._streak = self._streak + 1 if features.target else 0
+        confirmed = self._streak >= self.success_frames
+        if confirmed or self.last_seen_t is None:
+            self.last_seen_t = t
+            if features.target_point is not None:
+                self.last_seen_point = np.asarray(features.target_point, dtype=np.float64)
+        return confirmed
+
+    def restart_clock(self, t: float | None) -> None:
+        """Count the time unseen from ``t`` (the operator resumed after a declared failure)."""
+        self.last_seen_t = t
+
+
+class OcclusionEvidence:
+    """Keeps theta_OR / theta_Depth up while the believed target position stays hidden.
+
+    Eq. 28-30 fire at the onset of an occlusion, from the last target box; once the robot moves
+    that box means nothing, and the bare absence of the features would read as Disappearance.
+    So after a loss the depth test of eq. 29-30 is also applied at the pixel of the current
+    estimate (a reading nearer than the estimate by lambda_depth: something is in front), and
+    when the estimate is out of view, an occluder found at the onset or placed by the operator
+    that lies on the line of sight keeps theta_OR up. The occluder found at the onset (x_occ,
+    a sphere of ``estimated_occluder_radius``) is kept until the target is seen again.
+
+    Args:
+        config: the tracker configuration (sensor, context and agent sections).
+
+    Attributes:
+        estimated: the occluders found by the features, for the sensor model and eq. 36.
+    """
+
+    def __init__(self, config: TrackerConfig) -> None:
+        self.config = config
+        self.estimated: tuple[SphereOccluder, ...] = ()
+
+    def update(self, features: Features, *, estimate: np.ndarray, pose: np.ndarray, frame: Frame,
+               markers: tuple[Occluder, ...]) -> Features:
+        """The features with the persistent evidence added; then the found occluders are updated."""
+        features = self._persist(features, estimate, pose, frame, markers)
+        if features.target:
+            self.estimated = ()
+        elif features.occluder_point is not None and (features.overlap or features.depth_drop):
+            p = tuple(float(c) for c in features.occluder_point)
+            self.estimated = (SphereOccluder(center=p, radius=self.config.agent.estimated_occluder_radius, name="estimated"),)
+        return features
+
+    def _persist(self, features: Features, est: np.ndarray, pose: np.ndarray, frame: Frame,
+                 markers: tuple[Occluder, ...]) -> Features:
+        if features.target:
+            return features
+        cfg = self.config
+        depth_drop, overlap = features.depth_drop, features.overlap
+        in_view = bool(in_fov(est[None], pose, frame.intrinsics, cfg.sensor)[0])
+        if in_view and frame.depth is not None and frame.depth.shape == (frame.intrinsics.height, frame.intrinsics.width):
+            pc = world_to_camera(est[None], pose)[0]
+            u, v, _ = project(pc, frame.intrinsics)
+            u, v = int(u), int(v)
+            r = cfg.agent.estimate_depth_window_px
+            patch = frame.depth[max(v - r, 0): v + r + 1, max(u - r, 0): u + r + 1]
+            valid = patch[np.isfinite(patch) & (patch > 0)]
+            if valid.size:
+                depth_drop |= bool(float(np.median(valid)) < pc[2] - cfg.context.lambda_depth)
+        elif not in_view:
+            found = markers + self.estimated
+            if found:
+                overlap |= bool(occluded(est[None], pose[:3, 3], found)[0, 0])
+        if (depth_drop, overlap) == (features.depth_drop, features.overlap):
+            return features
+        return dataclasses.replace(features, depth_drop=depth_drop, overlap=overlap)

@@ -18,11 +18,12 @@ from typing import Literal, Sequence
 
 import numpy as np
 
-from .config import SensorConfig
+from .config import SensorConfig, TrackerConfig
+from .kinematics import camera_poses, look_at_angles
 from .sensor import depth_coefficient, visible
-from .types import CameraIntrinsics, InvalidInputError, Occluder
+from .types import Action, CameraIntrinsics, InvalidInputError, Occluder
 
-__all__ = ["entropy", "entropy_terms", "information_gain", "visible_mass"]
+__all__ = ["entropy", "entropy_terms", "information_gain", "visible_mass", "in_view_share", "action_information_gain"]
 
 _PAIRS_PER_CHUNK = 1 << 19
 """Candidate poses are scored in chunks of about this many (pose, particle) pairs, which bounds
@@ -107,3 +108,50 @@ def visible_mass(belief, poses: np.ndarray, intrinsics: CameraIntrinsics, sensor
     for sl in _chunks(p.shape[0], x.shape[0]):
         out[sl] = np.einsum("mn,n->m", visible(x, p[sl], intrinsics, sensor_cfg, occluders), w)
     return out[0] if single else out
+
+
+def in_view_share(belief, pose: np.ndarray, intrinsics: CameraIntrinsics, sensor_cfg: SensorConfig,
+                  occluders: Sequence[Occluder] = (), *, depth: np.ndarray | None = None) -> float:
+    """Share of the belief the current view sees: eq. 13's f(q), occlusion aware, with the depth image.
+
+    The single-pose counterpart of :func:`visible_mass`, for the frame just taken: its depth image
+    also hides the particles behind what it measured (:func:`tracker.sensor.visible`).
+    """
+    x, w = _belief_arrays(belief)
+    return float(np.sum(w[visible(x, pose, intrinsics, sensor_cfg, occluders, depth=depth)]))
+
+
+def action_information_gain(
+    belief,
+    q: np.ndarray,
+    estimate: np.ndarray,
+    *,
+    q_star: np.ndarray | None,
+    people: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    occluders: Sequence[Occluder],
+    config: TrackerConfig,
+) -> np.ndarray:
+    """IG (eq. 17) of the view each high-level action leads to, indexed by :class:`Action`.
+
+    Track looks at the estimate from here; ActiveMove is q* (here when there is none); Search looks
+    at the nearest known person at table height, or, with nobody known, turns the base by
+    ``agent.search_view_turn``. Head angles are held within the joint limits.
+
+    Returns:
+        (3,) information gains (nats).
+    """
+    views = np.repeat(np.asarray(q, dtype=np.float64)[None], 3, axis=0)
+    views[Action.TRACK, 3:5] = look_at_angles(q, estimate, config.head)
+    if q_star is not None:
+        views[Action.ACTIVE_MOVE] = q_star
+    if len(people):
+        nearest = people[np.argmin(np.hypot(people[:, 0] - q[0], people[:, 1] - q[1]))]
+        look_z = config.executor.search_table_height
+        views[Action.SEARCH, 3:5] = look_at_angles(q, np.array([nearest[0], nearest[1], look_z]), config.head)
+    else:
+        views[Action.SEARCH, 2] += config.agent.search_view_turn
+    lim = config.limits
+    views[:, 3] = np.clip(views[:, 3], lim.pan_min, lim.pan_max)
+    views[:, 4] = np.clip(views[:, 4], lim.tilt_min, lim.tilt_max)
+    return information_gain(belief, camera_poses(views, config.head), intrinsics, config.sensor, occluders)

@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .config import MotionConfig
-from .types import Context, InvalidInputError
+from .types import Context, InvalidInputError, WorldMap
 
-__all__ = ["MotionContext", "predict", "redraw_probability", "check_context_belief"]
+__all__ = ["MotionContext", "VelocityEstimate", "predict", "keep_in_world", "redraw_probability", "check_context_belief"]
 
 
 def _empty3() -> np.ndarray:
@@ -70,6 +70,67 @@ class MotionContext:
                 raise InvalidInputError(f"motion context: {name} must be a (K, 3) array of finite numbers, got shape {a.shape}")
             out[name] = a
         return MotionContext(**out)
+
+
+class VelocityEstimate:
+    """The target velocity v_{k-1} of the Visible prediction (eq. 35), from successive detections.
+
+    Each detected point after an earlier one blends the finite difference in with weight
+    ``smoothing`` (an exponential average); while the target is unseen the estimate decays by
+    ``velocity_decay`` per second; its speed never exceeds ``max_target_speed``.
+
+    Args:
+        cfg: the motion section (velocity_decay, max_target_speed).
+        smoothing: weight of the newest finite difference (``agent.velocity_smoothing``).
+    """
+
+    def __init__(self, cfg: MotionConfig, smoothing: float) -> None:
+        self.cfg = cfg
+        self.smoothing = smoothing
+        self._velocity = np.zeros(3)
+        self._last_point: np.ndarray | None = None
+        self._last_t: float | None = None
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """(3,) a copy of the current estimate (m/s)."""
+        return self._velocity.copy()
+
+    def update(self, point: np.ndarray | None, t: float, dt: float, *, seen: bool) -> None:
+        """Fold in this frame's detected point (None without one); decay when the target is unseen."""
+        a = self.smoothing
+        if point is not None:
+            p = np.asarray(point, dtype=np.float64)
+            if self._last_point is not None and self._last_t is not None and t > self._last_t:
+                v = (p - self._last_point) / (t - self._last_t)
+                self._velocity = (1 - a) * self._velocity + a * v
+            self._last_point, self._last_t = p, t
+        speed = float(np.linalg.norm(self._velocity))
+        vmax = self.cfg.max_target_speed
+        if speed > vmax:
+            self._velocity *= vmax / speed
+        if not seen:
+            self._velocity *= self.cfg.velocity_decay ** dt
+
+
+def keep_in_world(positions: np.ndarray, world: WorldMap, cfg: MotionConfig) -> None:
+    """Put particles back in the world (in place): the target is in the room, never inside furniture.
+
+    Particles outside the world's bounds go back on its edge; those inside a static obstacle whose
+    top is below ``target_height_range[1]`` go on its top surface, ``surface_clearance`` above it
+    (walls and tall cabinets are left alone: nothing rests inside or on them).
+    """
+    x0, x1, y0, y1 = world.bounds
+    np.clip(positions[:, 0], x0, x1, out=positions[:, 0])
+    np.clip(positions[:, 1], y0, y1, out=positions[:, 1])
+    z_max = cfg.target_height_range[1]
+    lift = cfg.surface_clearance
+    for box in world.obstacles:
+        lo, hi = box.lower, box.upper
+        if hi[2] + lift > z_max:
+            continue
+        inside = np.all((positions >= lo) & (positions <= hi), axis=1)
+        positions[inside, 2] = hi[2] + lift
 
 
 def check_context_belief(context_belief: np.ndarray) -> np.ndarray:

@@ -29,7 +29,7 @@ from .information import information_gain
 from .kinematics import camera_poses, look_at_angles, wrap_angle
 from .types import CameraIntrinsics, InvalidInputError, Occluder, WorldMap
 
-__all__ = ["ViewCandidates", "select_view", "base_is_free", "path_is_free", "score_candidates"]
+__all__ = ["ViewCandidates", "ViewPlanner", "select_view", "base_is_free", "path_is_free", "score_candidates"]
 
 
 @dataclass
@@ -225,3 +225,37 @@ def select_view(
         if qr.shape[0]:
             cands = _concat(cands, score_candidates(qr, belief, q_now, est, all_occ, config, intrinsics))
     return cands.q[cands.best()].copy(), cands
+
+
+class ViewPlanner:
+    """The view selection the agent runs at a replanning point; keeps its last result.
+
+    Args:
+        config: the tracker configuration.
+        world: the static world (bounds and obstacles).
+        rng: random generator of the candidate samples.
+
+    Attributes:
+        q_star: (5,) the last q* (eq. 21), or None before the first selection.
+        candidates: (M, 5) the last selection's scored candidates.
+        utility: (M,) their utility J (eq. 18).
+    """
+
+    def __init__(self, config: TrackerConfig, world: WorldMap, rng: np.random.Generator) -> None:
+        self.config = config
+        self.world = world
+        self.rng = rng
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last selection."""
+        self.q_star: np.ndarray | None = None
+        self.candidates = np.zeros((0, 5))
+        self.utility = np.zeros(0)
+
+    def select(self, belief, q_now: np.ndarray, estimate: np.ndarray, occluders: Sequence[Occluder],
+               intrinsics: CameraIntrinsics) -> np.ndarray:
+        """q* by :func:`select_view` for the current belief; also kept as :attr:`q_star`."""
+        self.q_star, cands = select_view(belief, q_now, estimate, self.world, occluders, self.config, intrinsics, self.rng)
+        self.candidates, self.utility = cands.q, cands.utility
+        return self.q_star

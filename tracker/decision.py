@@ -1,0 +1,204 @@
+"""Decision policies: how the agent picks Track, Search or ActiveMove at a replanning point.
+
+The agent replans when the running action completes, when the most likely context changes, or
+when its policy asks for it (:meth:`DecisionPolicy.wants_replan`). One :class:`DecisionPolicy`
+per decision method, chosen once by name from :data:`POLICIES`, the only list of method names
+in the code base; adding a method is one class here and one registry entry.
+
+* ``despot`` (the paper's, section 3.3) and ``pomcp`` plan over the context POMDP
+  (:mod:`tracker.context_pomdp`) from the context belief, the particle belief and the
+  information gain of the view each action leads to (eq. 17);
+* ``greedy`` tracks while the target is seen and otherwise moves to the best view q* (eq. 21),
+  without the POMDP;
+* ``passive`` is a constant-velocity particle filter with head tracking only: it never moves
+  the base and its motion model stays Visible (the context belief is kept as an observer).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable, Literal, Protocol, Sequence
+
+import numpy as np
+
+from .config import TrackerConfig
+from .context_pomdp import ContextPlanner, PlanningInput
+from .information import action_information_gain
+from .particles import ParticleBelief
+from .types import Action, CameraIntrinsics, Context, Occluder, WorldMap
+from .view_selection import ViewPlanner
+
+__all__ = [
+    "DecisionInput",
+    "DecisionPolicy",
+    "PomdpPolicy",
+    "GreedyPolicy",
+    "PassivePolicy",
+    "POLICIES",
+    "METHODS",
+    "Method",
+    "make_policy",
+    "motion_belief",
+]
+
+Method = Literal["despot", "pomcp", "greedy", "passive"]
+"""A decision method's name (the keys of :data:`POLICIES`)."""
+
+
+@dataclass(frozen=True)
+class DecisionInput:
+    """What a policy sees at a replanning point.
+
+    Attributes:
+        q: (5,) robot configuration (x, y, theta, pan, tilt).
+        target_seen: theta_Target of this frame (after the detection gate).
+        context_belief: (4,) b(s) over (V, O, D, I), eq. 22-23.
+        belief: the particle belief over the target position.
+        estimate: (3,) target estimate (weighted particle mean).
+        people: (P, 3) the person believed to carry the target (at most one; may be empty).
+        intrinsics: camera intrinsics of this frame.
+        occluders: every occluder the tracker knows this cycle (world, markers, estimated, people).
+        world: the static world.
+        views: the view selection, which a policy asks for q* (eq. 21) when it needs one.
+    """
+
+    q: np.ndarray
+    target_seen: bool
+    context_belief: np.ndarray
+    belief: ParticleBelief
+    estimate: np.ndarray
+    people: np.ndarray
+    intrinsics: CameraIntrinsics
+    occluders: Sequence[Occluder]
+    world: WorldMap
+    views: ViewPlanner
+
+
+class DecisionPolicy(Protocol):
+    """One decision method.
+
+    Attributes:
+        name: the method's name in :data:`POLICIES`.
+        moves_base: False for a policy that only turns the head (the base command is dropped).
+        uses_context: False for a policy whose motion model ignores the context belief (Visible only).
+    """
+
+    name: str
+    moves_base: bool
+    uses_context: bool
+
+    def wants_replan(self, *, target_seen: bool, action: Action | None) -> bool:
+        """A replanning trigger of the policy's own, besides completion and context change."""
+        ...
+
+    def decide(self, inp: DecisionInput) -> Action:
+        """The next high-level action."""
+        ...
+
+
+class PomdpPolicy:
+    """The context POMDP solved online (section 3.3): DESPOT (the paper's) or POMCP.
+
+    Args:
+        config: the tracker configuration.
+        rng: the planner's own random stream.
+        solver: ``"despot"`` or ``"pomcp"``.
+    """
+
+    moves_base = True
+    uses_context = True
+
+    def __init__(self, config: TrackerConfig, rng: np.random.Generator, *, solver: Literal["despot", "pomcp"]) -> None:
+        self.name = solver
+        self.config = config
+        self.planner = ContextPlanner(config, rng, method=solver)
+
+    def wants_replan(self, *, target_seen: bool, action: Action | None) -> bool:
+        return False
+
+    def decide(self, inp: DecisionInput) -> Action:
+        started = time.perf_counter()  # the planning budget covers the view selection too
+        q_star = inp.views.select(inp.belief, inp.q, inp.estimate, inp.occluders, inp.intrinsics)
+        info_gain = action_information_gain(inp.belief, inp.q, inp.estimate, q_star=q_star, people=inp.people,
+                                            intrinsics=inp.intrinsics, occluders=inp.occluders, config=self.config)
+        decision = self.planner.decide(
+            PlanningInput(
+                context_belief=inp.context_belief.copy(),
+                particles=inp.belief.positions,
+                weights=inp.belief.weights(),
+                q=inp.q,
+                q_star=q_star,
+                people=inp.people,
+                info_gain=info_gain,
+                world=inp.world,
+            ),
+            started_at=started,
+        )
+        return decision.action
+
+
+class GreedyPolicy:
+    """Track while the target is seen, otherwise move to the best view q* (eq. 21)."""
+
+    name = "greedy"
+    moves_base = True
+    uses_context = True
+
+    def wants_replan(self, *, target_seen: bool, action: Action | None) -> bool:
+        return target_seen != (action == Action.TRACK)
+
+    def decide(self, inp: DecisionInput) -> Action:
+        if inp.target_seen:
+            return Action.TRACK
+        inp.views.select(inp.belief, inp.q, inp.estimate, inp.occluders, inp.intrinsics)
+        return Action.ACTIVE_MOVE
+
+
+class PassivePolicy:
+    """Head tracking only, with a constant-velocity motion model (the baseline of section 4)."""
+
+    name = "passive"
+    moves_base = False
+    uses_context = False
+
+    def wants_replan(self, *, target_seen: bool, action: Action | None) -> bool:
+        return False
+
+    def decide(self, inp: DecisionInput) -> Action:
+        return Action.TRACK
+
+
+POLICIES: dict[str, Callable[[TrackerConfig, np.random.Generator], DecisionPolicy]] = {
+    "despot": lambda config, rng: PomdpPolicy(config, rng, solver="despot"),
+    "pomcp": lambda config, rng: PomdpPolicy(config, rng, solver="pomcp"),
+    "greedy": lambda config, rng: GreedyPolicy(),
+    "passive": lambda config, rng: PassivePolicy(),
+}
+"""Every decision method by name: a factory of its policy from the configuration and the
+planner's random stream."""
+
+METHODS: tuple[str, ...] = tuple(POLICIES)
+"""The decision methods' names, in the registry's order (for command-line choices and reports)."""
+
+
+def make_policy(method: str, config: TrackerConfig, rng: np.random.Generator) -> DecisionPolicy:
+    """The policy of a decision method.
+
+    Raises:
+        ValueError: ``method`` is not in :data:`POLICIES`.
+    """
+    try:
+        factory = POLICIES[method]
+    except KeyError:
+        raise ValueError(f"decision method must be one of {', '.join(METHODS)}, got {method!r}") from None
+    return factory(config, rng)
+
+
+def motion_belief(policy: DecisionPolicy, context_belief: np.ndarray) -> np.ndarray:
+    """The context mixture the motion model predicts with (eq. 3-6): the belief, or Visible only."""
+    if policy.uses_context:
+        return context_belief
+    b = np.zeros(len(Context))
+    b[Context.VISIBLE] = 1.0
+    return b
