@@ -26,6 +26,7 @@ import numpy as np
 
 from tracker.agent import TrackerAgent
 from tracker.config import TrackerConfig
+from tracker.decision import METHODS
 from tracker.metrics import CycleRecord, compute_metrics
 
 from .sim import SimulatedHSR, load_scenario, load_world
@@ -33,7 +34,6 @@ from .sim import SimulatedHSR, load_scenario, load_world
 __all__ = ["TrialResult", "run_trial", "run_evaluation", "write_report", "compare_reports", "with_budget", "Budget",
            "PRESETS", "main"]
 
-METHODS = ("despot", "pomcp", "greedy", "passive")
 SCENARIOS = ("occlusion", "disappearance", "out_of_fov", "mixed")
 
 # Real HSR, 20 trials (paper table "Four Criteria results" and section 4.3).
@@ -141,19 +141,8 @@ def run_trial(
         sim.command(snap.command)
         gt = sim.ground_truth()
         t0 = frame.t if t0 is None else t0
-        detected = bool(snap.theta[0] > 0.5)
-        records.append(
-            CycleRecord(
-                t=frame.t,
-                believed_context=int(np.argmax(snap.context_belief)),
-                action=None if snap.action is None else int(snap.action),
-                target_detected=detected,
-                estimate=tuple(map(float, snap.estimate)),
-                failed=snap.failed,
-                truth_position=tuple(map(float, gt.target_position)),
-                truth_visible=bool(gt.target_visible),
-            )
-        )
+        record = CycleRecord.from_snapshot(snap, gt)
+        records.append(record)
         if keep_timeline:
             cam = np.array([frame.q.x, frame.q.y])
             timeline["t"].append(frame.t - t0)
@@ -161,7 +150,7 @@ def run_trial(
             timeline["true_distance"].append(float(np.hypot(*(np.asarray(gt.target_position)[:2] - cam))))
             timeline["belief"].append(snap.context_belief.tolist())
             timeline["action"].append(-1 if snap.action is None else int(snap.action))
-            timeline["detected"].append(detected)
+            timeline["detected"].append(record.target_detected)
         if snap.failed or frame.t - t0 >= duration:
             break
     wall = time.perf_counter() - wall0

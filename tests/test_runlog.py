@@ -96,6 +96,27 @@ def test_round_trip_of_n_cycles(tmp_path):
     assert recs[5].truth_position == tuple(truths[5]["target_position"]) and recs[5].truth_visible == truths[5]["target_visible"]
 
 
+def test_a_logged_cycle_gives_the_metrics_the_same_record_as_the_live_one(tmp_path):
+    """Truth from the fake HSR's topic, sometimes partial or missing: the record read back is the live one."""
+    from hsr_bridge.ros.ros_robot import RosGroundTruth
+    from tracker.metrics import CycleRecord
+
+    rng = np.random.default_rng(4)
+    snaps = [make_snapshot(k, rng, detected=k % 2 == 0, action=None if k == 0 else Action.SEARCH) for k in range(12)]
+    truths = [None if k % 5 == 4 else RosGroundTruth(
+        t=0.1 * k, target_position=None if k % 3 == 0 else (1.0, 2.0, 0.5), target_visible=None if k % 4 == 0 else k < 6,
+        target_status="visible", q=None, data={"people": [[1.0, 2.0, 0.0]]}) for k in range(12)]
+    with RunLogWriter(tmp_path / "ros.mcap") as w:
+        for s, g in zip(snaps, truths):
+            w.write_cycle(s, None, g)
+    run = read_run(tmp_path / "ros.mcap")
+    live = [CycleRecord.from_snapshot(s, g) for s, g in zip(snaps, truths)]
+    assert records_for_metrics(run) == live
+    assert [r.truth_position for r in live[:4]] == [None, (1.0, 2.0, 0.5), (1.0, 2.0, 0.5), None]
+    assert [r.truth_visible for r in live[:6]] == [None, True, True, True, None, True]
+    assert run.ground_truth[1].data == {"t": 0.1, "target_status": "visible", "q": None, "data": {"people": [[1.0, 2.0, 0.0]]}}
+
+
 def test_images_when_asked(tmp_path):
     rng = np.random.default_rng(2)
     s = make_snapshot(0, rng)

@@ -20,29 +20,120 @@ recomputed from a run log plus the simulator's ground truth:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Protocol, Sequence
 
 import numpy as np
 
 from .types import Action, Context
 
-__all__ = ["CycleRecord", "LossEvent", "Metrics", "compute_metrics", "ACTION_NAMES"]
+__all__ = ["GroundTruth", "SnapshotFields", "CycleRecord", "LossEvent", "Metrics", "compute_metrics", "ACTION_NAMES"]
 
 ACTION_NAMES = {int(a): a.name.lower() for a in Action}
 
 
+class GroundTruth(Protocol):
+    """What the metrics need to know of the world at one cycle, from whoever knows it.
+
+    The simulator's ``hsr_bridge.sim.SimGroundTruth``, the fake HSR's debug topic
+    (``hsr_bridge.ros.ros_robot.RosGroundTruth``) and a logged cycle
+    (``hsr_bridge.runlog.GroundTruthRecord``) satisfy it; each may carry more (people, boxes...).
+    """
+
+    @property
+    def target_position(self) -> np.ndarray | Sequence[float] | None:
+        """(3,) true centre of the target in ``map`` (m); None when unknown."""
+        ...
+
+    @property
+    def target_visible(self) -> bool | None:
+        """The target could be seen in the current image (without detector misses); None when unknown."""
+        ...
+
+
+class SnapshotFields(Protocol):
+    """The fields of a :class:`tracker.snapshot.Snapshot` that a :class:`CycleRecord` is made of.
+
+    A logged snapshot (``hsr_bridge.runlog.SnapshotRecord``) has them too.
+    """
+
+    @property
+    def t(self) -> float:
+        """Frame time (s)."""
+        ...
+
+    @property
+    def context_belief(self) -> np.ndarray:
+        """(4,) b(s) over (Visible, Occluded, Disappearance, Irrecoverable)."""
+        ...
+
+    @property
+    def theta(self) -> np.ndarray:
+        """(4,) feature vector; ``theta[0]`` is the target detection."""
+        ...
+
+    @property
+    def action(self) -> int | None:
+        """The high-level action being executed (None before the first decision)."""
+        ...
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """(3,) the target estimate."""
+        ...
+
+    @property
+    def failed(self) -> bool:
+        """The agent declared Irrecoverable."""
+        ...
+
+
 @dataclass(frozen=True)
 class CycleRecord:
-    """What the metrics need of one agent cycle (from a Snapshot plus optional ground truth)."""
+    """What the metrics need of one agent cycle (from a Snapshot plus optional ground truth).
+
+    Build one with :meth:`from_snapshot`.
+    """
 
     t: float
+    """Frame time (s)."""
     believed_context: int
+    """argmax of b(s) as a :class:`~tracker.types.Context` value; -1 when b(s) is empty or not finite."""
     action: int | None
+    """The running :class:`~tracker.types.Action` value, None before the first decision."""
     target_detected: bool
+    """theta_Target: the target was detected in this cycle's frame."""
     estimate: tuple[float, float, float]
+    """The target estimate in ``map`` (m)."""
     failed: bool = False
+    """The agent declared Irrecoverable."""
     truth_position: tuple[float, float, float] | None = None
+    """True target centre (m); None when unknown (no truth, or not three finite numbers)."""
     truth_visible: bool | None = None
+    """The target was truly visible; None when unknown."""
+
+    @classmethod
+    def from_snapshot(cls, snapshot: SnapshotFields, truth: GroundTruth | None = None) -> CycleRecord:
+        """The metrics' view of one cycle: what the agent believed, joined with the truth if known.
+
+        Args:
+            snapshot: the cycle (a :class:`~tracker.snapshot.Snapshot`, or a logged one).
+            truth: the ground truth at that cycle, None when nobody knows it.
+        """
+        belief = np.asarray(snapshot.context_belief, dtype=np.float64)
+        theta = np.asarray(snapshot.theta, dtype=np.float64).ravel()
+        position = None if truth is None or truth.target_position is None else np.asarray(truth.target_position, dtype=np.float64)
+        visible = None if truth is None else truth.target_visible
+        return cls(
+            t=float(snapshot.t),
+            believed_context=int(np.argmax(belief)) if belief.size and np.all(np.isfinite(belief)) else -1,
+            action=None if snapshot.action is None else int(snapshot.action),
+            target_detected=bool(theta.size > 0 and theta[0] > 0.5),
+            estimate=tuple(map(float, snapshot.estimate)),
+            failed=bool(snapshot.failed),
+            truth_position=(tuple(map(float, position))
+                            if position is not None and position.shape == (3,) and np.all(np.isfinite(position)) else None),
+            truth_visible=None if visible is None else bool(visible),
+        )
 
 
 @dataclass(frozen=True)

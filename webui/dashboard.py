@@ -54,10 +54,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Literal, Sequence
 
-import numpy as np
-
 from tracker.config import TrackerConfig
-from tracker.metrics import CycleRecord, compute_metrics
+from tracker.metrics import CycleRecord, GroundTruth, compute_metrics
 from tracker.snapshot import Snapshot
 from tracker.types import Frame, WorldMap
 
@@ -111,20 +109,8 @@ def bind_error(host: str, token: str | None, insecure: bool) -> str | None:
             "enter it operate, or --insecure to let every browser operate.")
 
 
-def cycle_record(snapshot: Snapshot, truth: Any = None) -> CycleRecord:
-    """The metrics' view of one cycle (same fields as the evaluation harness fills)."""
-    tp = None if truth is None else getattr(truth, "target_position", None)
-    tv = None if truth is None else getattr(truth, "target_visible", None)
-    return CycleRecord(
-        t=float(snapshot.t),
-        believed_context=int(np.argmax(snapshot.context_belief)),
-        action=None if snapshot.action is None else int(snapshot.action),
-        target_detected=bool(np.asarray(snapshot.theta).ravel()[0] > 0.5) if np.size(snapshot.theta) else False,
-        estimate=tuple(map(float, snapshot.estimate)),
-        failed=bool(snapshot.failed),
-        truth_position=None if tp is None else tuple(map(float, tp)),
-        truth_visible=None if tv is None else bool(tv),
-    )
+cycle_record = CycleRecord.from_snapshot
+"""Deprecated alias of :meth:`tracker.metrics.CycleRecord.from_snapshot`, kept for existing callers."""
 
 
 class Dashboard:
@@ -139,7 +125,8 @@ class Dashboard:
         meshes: the simulator's ``world.meshes()``.
         mode: ``"demo"`` (simulator: ground truth, run controls), ``"ros"``, or ``"replay"``.
         sim: run controls (pause/step/speed/reset/world switch) in demo mode.
-        truth_fn: returns the current ground truth (demo) or None.
+        truth_fn: returns the current ground truth (demo) or None; the scene also draws the
+            simulator's people and boxes when the truth has them.
         with_truth: show ground truth (true target, people, true distance); default: demo mode or a truth_fn.
         title: page title.
         operator_token: with a token, only browsers that entered it operate (STOP works for all);
@@ -149,7 +136,7 @@ class Dashboard:
     def __init__(self, server: Any, runner: Any | None, *, config: TrackerConfig,
                  world_map: WorldMap | None = None, meshes: Sequence[tuple[str, Any, tuple[int, int, int]]] | None = None,
                  mode: DashboardMode = "demo", sim: SimulationControl | None = None,
-                 truth_fn: Callable[[], Any] | None = None, with_truth: bool | None = None,
+                 truth_fn: Callable[[], GroundTruth | None] | None = None, with_truth: bool | None = None,
                  title: str = "activetrack",
                  options: DashboardOptions = DashboardOptions(), operator_token: str | None = None) -> None:
         self.server = server
@@ -160,7 +147,7 @@ class Dashboard:
         self._truth_fn = truth_fn
         self._lock = threading.Lock()
         self._render_lock = threading.Lock()
-        self._pending: tuple[Snapshot, Frame | None, Any] | None = None
+        self._pending: tuple[Snapshot, Frame | None, GroundTruth | None] | None = None
         self._wake = threading.Event()
         self._closed = threading.Event()
         self._thread: threading.Thread | None = None
@@ -254,14 +241,14 @@ class Dashboard:
             self._pending = (snapshot, frame, truth)
         self._wake.set()
 
-    def record(self, snapshot: Snapshot, truth: Any = None) -> None:
+    def record(self, snapshot: Snapshot, truth: GroundTruth | None = None) -> None:
         """Append one cycle to the metrics records and the time-plot history."""
-        rec = cycle_record(snapshot, truth)
+        rec = CycleRecord.from_snapshot(snapshot, truth)
         with self._lock:
             self.records.append(rec)
             self.panels.record(snapshot, truth, time.perf_counter())
 
-    def update(self, snapshot: Snapshot, frame: Frame | None = None, truth: Any = None, *, record: bool = True,
+    def update(self, snapshot: Snapshot, frame: Frame | None = None, truth: GroundTruth | None = None, *, record: bool = True,
                force: bool = True) -> float:
         """Record (optionally) and render one cycle synchronously; returns the render's wall time (s)."""
         if record:
@@ -274,7 +261,7 @@ class Dashboard:
             pending, self._pending = self._pending, None
         return 0.0 if pending is None else self.render(*pending, force=True)
 
-    def render(self, snapshot: Snapshot, frame: Frame | None, truth: Any, *, force: bool = False) -> float:
+    def render(self, snapshot: Snapshot, frame: Frame | None, truth: GroundTruth | None, *, force: bool = False) -> float:
         """Apply one cycle to every handle (one atomic batch for the browsers)."""
         t0 = time.perf_counter()
         with self._render_lock, self.server.atomic():

@@ -30,14 +30,14 @@ from .robot_model import HSRModel, HSRModelParams
 from .scenario import Scenario, check_scenario_world, load_scenario
 from .world import BASE_BLOCK_HEIGHT, SceneState, World, load_world
 
-__all__ = ["TargetStatus", "GroundTruth", "SimParams", "SimulatedHSR"]
+__all__ = ["TargetStatus", "SimGroundTruth", "SimParams", "SimulatedHSR"]
 
 TargetStatus = Literal["visible", "occluded", "out_of_fov", "carried", "hidden"]
 
 
 @dataclass(frozen=True)
-class GroundTruth:
-    """What really is, at the time of the last rendered frame.
+class SimGroundTruth:
+    """What really is, at the time of the last rendered frame; a :class:`tracker.metrics.GroundTruth`.
 
     Attributes:
         t: simulation time (s).
@@ -318,8 +318,8 @@ class SimulatedHSR:
         return angles, best
 
     # -- ground truth --------------------------------------------------------------------------
-    def ground_truth(self) -> GroundTruth:
-        """The true state at the last rendered frame (see :class:`GroundTruth`)."""
+    def ground_truth(self) -> SimGroundTruth:
+        """The true state at the last rendered frame (see :class:`SimGroundTruth`)."""
         vis = self._target_vis
         visible = vis.is_visible(self.detector_params)
         status: TargetStatus
@@ -334,7 +334,7 @@ class SimulatedHSR:
         else:
             status = "occluded"
         people = np.column_stack([self.state.people_xy, np.zeros(len(self.state.people_xy))]) if len(self.state.people_xy) else np.zeros((0, 3))
-        return GroundTruth(
+        return SimGroundTruth(
             t=self.time,
             q=self.robot.configuration,
             target_position=self.state.target_center.copy(),

@@ -1,0 +1,54 @@
+"""``activetrack metrics RUN.mcap``: the four criteria of a run, from its log alone."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from ._format import to_json
+from ._reader import metrics_of_run, read_run
+
+__all__ = ["main"]
+
+
+def _fmt(v: float | None, unit: str = "", digits: int = 3) -> str:
+    return "n/a" if v is None else f"{v:.{digits}f}{unit}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``activetrack metrics RUN.mcap``: recompute SR/TR/ART/FT from a run log alone."""
+    parser = argparse.ArgumentParser(prog="activetrack metrics", description=main.__doc__)
+    parser.add_argument("run", type=Path, help="run log (.mcap) written by the agent")
+    parser.add_argument("--relocation-distance", type=float, default=None,
+                        help="metres; default: the logged config's agent.relocation_distance")
+    parser.add_argument("--min-loss-s", type=float, default=None, help="shorter detection gaps are not losses")
+    parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        run = read_run(args.run)
+    except FileNotFoundError:
+        print(f"activetrack metrics: {args.run}: no such file", file=sys.stderr)
+        return 2
+    except ValueError as err:
+        print(f"activetrack metrics: {err}", file=sys.stderr)
+        return 2
+    m = metrics_of_run(run, relocation_distance=args.relocation_distance, min_loss_s=args.min_loss_s)
+    if args.json:
+        print(json.dumps(to_json(m.as_dict()), indent=2, sort_keys=True))
+        return 0
+    relocated = sum(e.relocated for e in m.loss_events)
+    print(f"run: {args.run} ({len(run.snapshots)} cycles, {m.duration_s:.1f} s"
+          f"{', truncated: ' + str(run.error) if run.truncated else ''})")
+    print(f"SR  success ratio     {_fmt(m.success_ratio)}  ({relocated}/{len(m.loss_events)} losses re-located)")
+    for k, v in m.success_by_action.items():
+        print(f"      {k:<12} {v:.3f}")
+    tv = "" if m.true_visible_ratio is None else f"  (target truly visible {m.true_visible_ratio:.3f})"
+    print(f"TR  tracking ratio    {m.tracking_ratio:.3f}{tv}")
+    print(f"ART restoring time    {_fmt(m.art_s, ' s', 2)}")
+    for k, v in m.art_by_action.items():
+        print(f"      {k:<12} {v:.2f} s")
+    print(f"FT  failure time      {_fmt(m.failure_time_s, ' s', 1)}")
+    return 0

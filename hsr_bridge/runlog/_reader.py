@@ -1,0 +1,257 @@
+"""Reading a run log back: :func:`read_run`, its records, and the metrics of a logged run."""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from tracker.config import TrackerConfig
+from tracker.metrics import CycleRecord, Metrics, compute_metrics
+from tracker.types import Command, Detection
+
+from ._format import TOPICS, array_from_json, command_from_json, detection_from_json, occluder_from_json
+
+__all__ = [
+    "RunRecord", "SnapshotRecord", "FrameRecord", "OperatorRecord", "GroundTruthRecord", "ParticleRecord",
+    "read_run", "records_for_metrics", "metrics_of_run",
+]
+
+
+@dataclass(frozen=True)
+class SnapshotRecord:
+    """A snapshot as logged (no particles or candidates)."""
+
+    cycle: int
+    t: float
+    wall_time: float
+    q: np.ndarray
+    estimate: np.ndarray
+    context_belief: np.ndarray
+    theta: np.ndarray
+    believed_context: int
+    target_detected: bool
+    action: int | None
+    action_status: str
+    override: str
+    q_star: np.ndarray | None
+    command: Command
+    detections: tuple[Detection, ...]
+    occluders: tuple[Any, ...]
+    num_particles: int
+    num_candidates: int
+    best_utility: float | None
+    cycle_latency_s: float
+    stopped: bool
+    failed: bool
+    events: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class FrameRecord:
+    """A frame as logged: time, configuration, intrinsics, detections, laser scan (no images)."""
+
+    cycle: int
+    t: float
+    q: np.ndarray
+    intrinsics: dict
+    detections: tuple[Detection, ...]
+    scan: tuple[np.ndarray, np.ndarray] | None
+    depth_shape: tuple[int, ...] | None
+    has_rgb: bool
+
+
+@dataclass(frozen=True)
+class OperatorRecord:
+    """An operator input as logged (see :meth:`hsr_bridge.runlog.RunLogWriter.write_operator_event`)."""
+
+    t: float | None
+    wall_time: float | None
+    kind: str
+    detail: str
+
+
+@dataclass(frozen=True)
+class GroundTruthRecord:
+    """A cycle's ground truth as logged; a :class:`tracker.metrics.GroundTruth`."""
+
+    cycle: int
+    t: float
+    target_position: np.ndarray | None
+    target_visible: bool | None
+    data: dict
+    """The truth's other fields (people, boxes, status...) as JSON values."""
+
+
+@dataclass(frozen=True)
+class ParticleRecord:
+    """A cycle's (decimated) particle cloud."""
+
+    cycle: int
+    t: float
+    positions: np.ndarray
+    """(K, 3) float32."""
+    weights: np.ndarray
+    """(K,) float32."""
+
+
+@dataclass
+class RunRecord:
+    """Everything :func:`read_run` recovered from one log."""
+
+    path: Path
+    metadata: dict[str, str] = field(default_factory=dict)
+    snapshots: list[SnapshotRecord] = field(default_factory=list)
+    frames: list[FrameRecord] = field(default_factory=list)
+    operator_events: list[OperatorRecord] = field(default_factory=list)
+    ground_truth: list[GroundTruthRecord] = field(default_factory=list)
+    particles: list[ParticleRecord] = field(default_factory=list)
+    truncated: bool = False
+    """The file did not end properly (the writer was killed); everything before the tear is here."""
+    error: str | None = None
+    """What stopped reading early, when ``truncated``."""
+
+    @property
+    def config(self) -> TrackerConfig | None:
+        """The logged configuration, if the writer was given one."""
+        text = self.metadata.get("config")
+        if not text:
+            return None
+        return TrackerConfig.from_dict(json.loads(text))
+
+
+def _snapshot_from(d: Mapping) -> SnapshotRecord:
+    return SnapshotRecord(
+        cycle=int(d["cycle"]), t=math.nan if d.get("t") is None else float(d["t"]),
+        wall_time=float(d.get("wall_time") or math.nan),
+        q=array_from_json(d["q"], 5), estimate=array_from_json(d["estimate"], 3), context_belief=array_from_json(d["context_belief"], 4),
+        theta=array_from_json(d["theta"], 4), believed_context=int(d["believed_context"]),
+        target_detected=bool(d["target_detected"]), action=None if d.get("action") is None else int(d["action"]),
+        action_status=str(d["action_status"]), override=str(d["override"]),
+        q_star=None if d.get("q_star") is None else array_from_json(d["q_star"]),
+        command=command_from_json(d["command"]),
+        detections=tuple(detection_from_json(x) for x in d.get("detections", [])),
+        occluders=tuple(occluder_from_json(x) for x in d.get("occluders", [])),
+        num_particles=int(d.get("num_particles", 0)), num_candidates=int(d.get("num_candidates", 0)),
+        best_utility=None if d.get("best_utility") is None else float(d["best_utility"]),
+        cycle_latency_s=float(d.get("cycle_latency_s") or 0.0),
+        stopped=bool(d.get("stopped", False)), failed=bool(d.get("failed", False)),
+        events=tuple(str(e) for e in d.get("events", [])),
+    )
+
+
+def _frame_from(d: Mapping) -> FrameRecord:
+    scan = d.get("scan")
+    if isinstance(scan, Mapping) and "angles" in scan:
+        scan_t = (array_from_json(scan["angles"]), array_from_json(scan["ranges"]))
+    else:
+        scan_t = None
+    shape = d.get("depth_shape")
+    return FrameRecord(cycle=int(d["cycle"]), t=math.nan if d.get("t") is None else float(d["t"]), q=array_from_json(d["q"], 5),
+                       intrinsics=dict(d.get("intrinsics") or {}),
+                       detections=tuple(detection_from_json(x) for x in d.get("detections", [])),
+                       scan=scan_t, depth_shape=None if shape is None else tuple(int(s) for s in shape),
+                       has_rgb=bool(d.get("has_rgb", False)))
+
+
+def _particles_from(d: Mapping, cycle: int, t: float) -> ParticleRecord:
+    raw = np.frombuffer(base64.b64decode(d["data"]), dtype="<f4")
+    stride = int(d.get("point_stride", 16)) // 4
+    cloud = raw.reshape(-1, stride)
+    return ParticleRecord(cycle=cycle, t=t, positions=cloud[:, :3].copy(), weights=cloud[:, 3].copy())
+
+
+def read_run(path: str | Path, *, with_particles: bool = False) -> RunRecord:
+    """Read a run log, also one whose writer was killed (then ``truncated`` is True).
+
+    Args:
+        path: the ``.mcap`` file.
+        with_particles: also decode the particle clouds (larger; the metrics do not need them).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: the file is not an MCAP file.
+    """
+    from mcap.exceptions import InvalidMagic, McapError
+    from mcap.records import Channel, DataEnd, Footer, Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    path = Path(path)
+    run = RunRecord(path=path)
+    topic_of: dict[int, str] = {}
+    key_of = {v: k for k, v in TOPICS.items()}
+    with open(path, "rb") as f:
+        reader = StreamReader(f)
+        it = iter(reader.records)
+        while True:
+            try:
+                rec = next(it)
+            except StopIteration:
+                break
+            except InvalidMagic as err:
+                if run.snapshots or topic_of:
+                    run.truncated, run.error = True, str(err)  # the trailing magic is missing
+                    break
+                raise ValueError(f"{path}: not an MCAP run log ({err})") from None
+            except (McapError, EOFError, ValueError, OSError, RuntimeError, KeyError, IndexError) as err:
+                run.truncated, run.error = True, f"{type(err).__name__}: {err}"
+                break
+            except Exception as err:  # a torn record can fail anywhere inside the decoder
+                run.truncated, run.error = True, f"{type(err).__name__}: {err}"
+                break
+            if isinstance(rec, Channel):
+                topic_of[rec.id] = rec.topic
+            elif isinstance(rec, Metadata) and rec.name == "activetrack":
+                run.metadata.update(rec.metadata)
+            elif isinstance(rec, Message):
+                key = key_of.get(topic_of.get(rec.channel_id, ""))
+                if key is None:
+                    continue
+                try:
+                    d = json.loads(rec.data)
+                except ValueError as err:
+                    run.truncated, run.error = True, f"undecodable {key} message: {err}"
+                    break
+                if key == "snapshot":
+                    run.snapshots.append(_snapshot_from(d))
+                elif key == "frame":
+                    run.frames.append(_frame_from(d))
+                elif key == "operator":
+                    run.operator_events.append(OperatorRecord(
+                        t=None if d.get("t") is None else float(d["t"]),
+                        wall_time=None if d.get("wall_time") is None else float(d["wall_time"]),
+                        kind=str(d.get("kind", "")), detail=str(d.get("detail", ""))))
+                elif key == "ground_truth":
+                    pos = d.get("target_position")
+                    run.ground_truth.append(GroundTruthRecord(
+                        cycle=int(d["cycle"]), t=float(d["t"]) if d.get("t") is not None else math.nan,
+                        target_position=None if pos is None else array_from_json(pos, 3),
+                        target_visible=None if d.get("target_visible") is None else bool(d["target_visible"]),
+                        data=dict(d.get("data") or {})))
+                elif key == "particles" and with_particles:
+                    run.particles.append(_particles_from(d, rec.sequence, rec.log_time * 1e-9))
+            elif isinstance(rec, (DataEnd, Footer)):
+                continue
+    if not run.truncated and "format" not in run.metadata and not run.snapshots:
+        raise ValueError(f"{path}: not an activetrack run log (no activetrack metadata or snapshots)")
+    return run
+
+
+def records_for_metrics(run: RunRecord) -> list[CycleRecord]:
+    """One :class:`tracker.metrics.CycleRecord` per logged cycle, joined with that cycle's ground truth."""
+    truth = {g.cycle: g for g in run.ground_truth}
+    return [CycleRecord.from_snapshot(s, truth.get(s.cycle)) for s in sorted(run.snapshots, key=lambda s: s.cycle)]
+
+
+def metrics_of_run(run: RunRecord, *, relocation_distance: float | None = None, min_loss_s: float | None = None) -> Metrics:
+    """SR/TR/ART/FT of a logged run; the relocation distance defaults to the logged configuration's."""
+    if relocation_distance is None:
+        cfg = run.config or TrackerConfig()
+        relocation_distance = cfg.agent.relocation_distance
+    kwargs = {} if min_loss_s is None else {"min_loss_s": min_loss_s}
+    return compute_metrics(records_for_metrics(run), relocation_distance=relocation_distance, **kwargs)
