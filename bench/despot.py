@@ -30,7 +30,7 @@ from tracker.context_pomdp import ContextPlanner, PlanningInput
 from tracker.despot import Despot, DespotOptions
 from tracker.domains import RockSample, Tag
 from tracker.pomcp import Pomcp, PomcpOptions
-from tracker.pomdp import ParticleBelief
+from tracker.pomdp import ModelDefaults, StateParticles
 from tracker.types import WorldMap
 
 PUBLISHED = {"tag": "-6.26 +/- 0.28", "rocksample(15,15)": "18.57 +/- 0.30"}
@@ -41,7 +41,7 @@ REFERENCE_CPP = {
 }
 
 
-def run_episode(model, true_state, belief: ParticleBelief, solver, steps: int, rng: np.random.Generator):
+def run_episode(model, true_state, belief: StateParticles, solver, steps: int, rng: np.random.Generator):
     s = np.array([true_state])
     total, disc, trials, wall = 0.0, 1.0, [], []
     for _ in range(steps):
@@ -67,7 +67,7 @@ def bench_domain(args) -> None:
         if tag is not None:
             model, name = tag, "tag"
             s0 = int(tag.sample_initial(1, rng)[0])
-            belief = ParticleBelief(tag.initial_belief_states(s0 // 29, args.particles, rng), np.full(args.particles, 1.0 / args.particles))
+            belief = StateParticles(tag.initial_belief_states(s0 // 29, args.particles, rng), np.full(args.particles, 1.0 / args.particles))
         else:
             name = f"rocksample({args.n},{args.k})"
             if fixed_rs is None or (args.n, args.k) not in ((7, 8), (11, 11)):
@@ -76,7 +76,7 @@ def bench_domain(args) -> None:
                 setup.append(time.perf_counter() - t0)
             model = fixed_rs
             s0 = int(model.sample_initial(1, rng)[0])
-            belief = ParticleBelief.from_model(model, args.particles, rng)
+            belief = StateParticles.from_model(model, args.particles, rng)
         lam = args.regularization if args.regularization is not None else (0.01 if tag is not None else 0.0)
         if args.solver == "despot":
             opts = DespotOptions(num_scenarios=args.num_scenarios, max_depth=args.depth, regularization=lam,
@@ -95,7 +95,8 @@ def bench_domain(args) -> None:
     batch = time.perf_counter() - t_batch
     r = np.array(returns)
     se = r.std(ddof=1) / np.sqrt(len(r)) if len(r) > 1 else float("nan")
-    lower = "closed-form default-policy value" if hasattr(model, "default_policy_value") and args.solver == "despot" else f"rollout_depth={args.rollout_depth}"
+    closed_form = type(model).default_policy_value is not ModelDefaults.default_policy_value
+    lower = "closed-form default-policy value" if closed_form and args.solver == "despot" else f"rollout_depth={args.rollout_depth}"
     knobs = f"K={args.num_scenarios} D={args.depth} lambda={lam} {lower}" if args.solver == "despot" else \
         f"D={args.depth} c={args.exploration} random rollouts, rollout_depth={args.rollout_depth}"
     print(f"domain {name}  solver {args.solver}  {knobs}  time/step={args.time_per_step}s (CPU time of the tree search)")

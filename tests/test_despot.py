@@ -8,7 +8,7 @@ import pytest
 
 from tracker.despot import Despot, DespotOptions
 from tracker.domains import Tag
-from tracker.pomdp import ParticleBelief, rollout_values
+from tracker.pomdp import StateParticles, rollout_values
 
 from toy_pomdp import LISTEN, GAMMA, DONE, ToyTiger, expectimax, _belief
 
@@ -72,7 +72,7 @@ def _run_tag(policy, episodes: int, rng: np.random.Generator, steps: int = 60) -
     returns = []
     for _ in range(episodes):
         s = tag.sample_initial(1, rng)
-        belief = ParticleBelief(tag.initial_belief_states(int(s[0] // 29), 1000, rng), np.full(1000, 1e-3))
+        belief = StateParticles(tag.initial_belief_states(int(s[0] // 29), 1000, rng), np.full(1000, 1e-3))
         total, disc = 0.0, 1.0
         for _ in range(steps):
             a = policy(tag, belief)

@@ -10,7 +10,7 @@ import pytest
 from tracker.domains import RockSample, Tag
 from tracker.domains.rocksample import EAST, NORTH, SAMPLE, WEST
 from tracker.domains.tag import TAG, TAG_CELLS
-from tracker.pomdp import ParticleBelief
+from tracker.pomdp import StateParticles
 
 G = 0.95
 
@@ -155,7 +155,7 @@ def test_rocksample_upper_bound_is_the_exact_mdp_value(good):
 def test_particle_belief_update_matches_bayes():
     rs = RockSample(7, 8)
     rng = np.random.default_rng(3)
-    belief = ParticleBelief.from_model(rs, 20_000, rng)
+    belief = StateParticles.from_model(rs, 20_000, rng)
     x, y = rs.rocks[2]
     # a check from distance d: posterior of "rock 2 good" after one "good" reading
     d = np.hypot(x - 0, y - 3)
@@ -164,7 +164,7 @@ def test_particle_belief_update_matches_bayes():
     p_good = np.sum(post.weights * ((rs.decode(post.states)[1] >> 2) & 1))
     assert p_good == pytest.approx(acc, abs=0.015)
     with pytest.raises(ValueError):
-        ParticleBelief(states=np.zeros(3, np.int64), weights=np.zeros(3))
+        StateParticles(states=np.zeros(3, np.int64), weights=np.zeros(3))
 
 
 def test_rocksample_default_policy_samples_a_believed_good_rock():

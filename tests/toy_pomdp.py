@@ -5,18 +5,22 @@ from __future__ import annotations
 
 import numpy as np
 
+from tracker.pomdp import ModelDefaults
+
 LISTEN, OPEN0, OPEN1 = 0, 1, 2
 ACC = 0.85  # listening accuracy
 GAMMA = 0.95
 DONE = 2
 
 
-class ToyTiger:
+class ToyTiger(ModelDefaults):
     """Two hidden states (0, 1) plus a terminal state 2; listen (-1, hears the state with p = ACC),
     open 0 / open 1 (+10 if it matches the state, -20 otherwise, then terminal)."""
 
     num_actions = 3
     discount = GAMMA
+
+    has_terminal_states = True
 
     def is_terminal(self, s):
         return s == DONE

@@ -43,7 +43,7 @@ import numpy as np
 from .config import TrackerConfig
 from .despot import Despot, DespotOptions
 from .pomcp import Pomcp, PomcpOptions
-from .pomdp import categorical_from_uniform
+from .pomdp import ModelDefaults, categorical_from_uniform
 from .types import Action, Context, InvalidInputError, WorldMap
 
 __all__ = [
@@ -81,7 +81,7 @@ def depth_coefficient(d: np.ndarray | float, beta: float, d_max: float) -> np.nd
     return np.exp(-np.logaddexp(0.0, z))
 
 
-class ContextModel:
+class ContextModel(ModelDefaults):
     """The context POMDP for one decision (see the module docstring); implements POMDPModel.
 
     Args:
@@ -322,17 +322,16 @@ class ContextPlanner:
         inp = inp.validated()
         pc = self.config.planner
         model = self.build_model(inp)
+        starts = self.start_states(inp, pc.num_scenarios)
+        remaining = max(1e-3, pc.search_budget_share * pc.time_budget_s - (time.perf_counter() - t0))
+        rollout_depth = pc.rollout_depth or None
         if self.method == "despot":
-            starts = self.start_states(inp, pc.num_scenarios)
-            remaining = max(1e-3, pc.search_budget_share * pc.time_budget_s - (time.perf_counter() - t0))
-            solver = Despot(model, DespotOptions.from_planner_config(pc, time_budget_s=None if pc.max_trials > 0 else remaining, rollout_depth=pc.rollout_depth or None, predictive_stop=True), self.rng)
             # predictive_stop: the budget covers building the root and no trial is started that would overrun
-            result = solver.search(starts)
+            options = DespotOptions.from_planner_config(pc, seconds=remaining, rollout_depth=rollout_depth, predictive_stop=True)
+            result = Despot(model, options, self.rng).search(starts)
         else:
-            starts = self.start_states(inp, max(pc.num_scenarios, 1))
-            remaining = max(1e-3, pc.search_budget_share * pc.time_budget_s - (time.perf_counter() - t0))
-            solver = Pomcp(model, PomcpOptions.from_planner_config(pc, time_budget_s=None if pc.max_trials > 0 else remaining, rollout_depth=pc.rollout_depth or None), self.rng)
-            result = solver.search(starts)
+            options = PomcpOptions.from_planner_config(pc, seconds=remaining, rollout_depth=rollout_depth)
+            result = Pomcp(model, options, self.rng).search(starts)
         return PlanDecision(
             action=Action(result.action),
             lower_bound=result.lower_bound,

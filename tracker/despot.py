@@ -34,7 +34,7 @@ from typing import Literal
 
 import numpy as np
 
-from .pomdp import ParticleBelief, POMDPModel, rollout_values
+from .pomdp import POMDPModel, StateParticles, rollout_values, search_budget
 
 __all__ = ["DespotOptions", "SearchResult", "Despot"]
 
@@ -85,15 +85,20 @@ class DespotOptions:
             raise ValueError("despot: give a time budget or a trial budget (max_trials > 0)")
 
     @classmethod
-    def from_planner_config(cls, planner, **overrides) -> "DespotOptions":
-        """Options from :class:`tracker.config.PlannerConfig` (K, D, lambda, xi, budgets)."""
+    def from_planner_config(cls, planner, *, seconds: float | None = None, **overrides) -> "DespotOptions":
+        """Options from :class:`tracker.config.PlannerConfig` (K, D, lambda, xi, budgets).
+
+        The budget follows :func:`tracker.pomdp.search_budget`: the planner's trial budget if
+        set, else ``seconds`` (default ``planner.time_budget_s``) of wall time.
+        """
+        time_budget_s, max_trials = search_budget(planner, planner.time_budget_s if seconds is None else seconds)
         kwargs = dict(
             num_scenarios=planner.num_scenarios,
             max_depth=planner.max_depth,
             regularization=planner.regularization,
             xi=planner.xi,
-            time_budget_s=None if planner.max_trials > 0 else planner.time_budget_s,
-            max_trials=planner.max_trials,
+            time_budget_s=time_budget_s,
+            max_trials=max_trials,
             clock="wall",
         )
         kwargs.update(overrides)
@@ -164,11 +169,11 @@ class Despot:
         self._clock = time.perf_counter
 
     # -- public -------------------------------------------------------------------------------
-    def search(self, belief: ParticleBelief | np.ndarray) -> SearchResult:
-        """Build a DESPOT from the belief (a ParticleBelief or an (N, ...) array of equally weighted states)."""
+    def search(self, belief: StateParticles | np.ndarray) -> SearchResult:
+        """Build a DESPOT from the belief (a StateParticles or an (N, ...) array of equally weighted states)."""
         opt = self.options
         k = opt.num_scenarios
-        if isinstance(belief, ParticleBelief):
+        if isinstance(belief, StateParticles):
             starts = belief.sample(k, self.rng)
         else:
             belief = np.asarray(belief)
@@ -231,8 +236,9 @@ class Despot:
         return _Node(0, idx, starts, 1.0, l0, u0, max(l0, u0 - self.options.regularization), None)
 
     def _rollout(self, states, groups, num_groups, idx, depth) -> np.ndarray:
-        if hasattr(self.model, "default_policy_value"):  # the model evaluates its policy in closed form
-            return np.asarray(self.model.default_policy_value(states, groups, num_groups), dtype=np.float64)
+        closed_form = self.model.default_policy_value(states, groups, num_groups)
+        if closed_form is not None:  # the model evaluates its policy without stepping
+            return np.asarray(closed_form, dtype=np.float64)
         end = self.options.max_depth
         tail = False
         if self.options.rollout_depth is not None and depth + self.options.rollout_depth < end:

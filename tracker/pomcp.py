@@ -18,7 +18,7 @@ from typing import Literal
 import numpy as np
 
 from .despot import SearchResult
-from .pomdp import ParticleBelief, POMDPModel
+from .pomdp import POMDPModel, StateParticles, search_budget
 
 __all__ = ["PomcpOptions", "Pomcp"]
 
@@ -51,12 +51,15 @@ class PomcpOptions:
             raise ValueError("pomcp: give a time budget or a simulation budget (max_simulations > 0)")
 
     @classmethod
-    def from_planner_config(cls, planner, **overrides) -> "PomcpOptions":
+    def from_planner_config(cls, planner, *, seconds: float | None = None, **overrides) -> "PomcpOptions":
+        """Options from :class:`tracker.config.PlannerConfig`; the budget as in
+        :meth:`tracker.despot.DespotOptions.from_planner_config` (a trial is a simulation)."""
+        time_budget_s, max_simulations = search_budget(planner, planner.time_budget_s if seconds is None else seconds)
         kwargs = dict(
             max_depth=planner.max_depth,
             exploration=planner.pomcp_exploration,
-            time_budget_s=None if planner.max_trials > 0 else planner.time_budget_s,
-            max_simulations=planner.max_trials,
+            time_budget_s=time_budget_s,
+            max_simulations=max_simulations,
             rollout="default",
             clock="wall",
         )
@@ -82,11 +85,11 @@ class Pomcp:
         self.options = options
         self.rng = rng
 
-    def search(self, belief: ParticleBelief | np.ndarray) -> SearchResult:
+    def search(self, belief: StateParticles | np.ndarray) -> SearchResult:
         """Run simulations from the belief; the result's trials count simulations, bounds are max/min Q."""
         opt = self.options
-        states = belief.states if isinstance(belief, ParticleBelief) else np.asarray(belief)
-        weights = belief.weights if isinstance(belief, ParticleBelief) else None
+        states = belief.states if isinstance(belief, StateParticles) else np.asarray(belief)
+        weights = belief.weights if isinstance(belief, StateParticles) else None
         cum = None if weights is None else np.cumsum(weights)
         na = self.model.num_actions
         root = _Node(na)
@@ -129,7 +132,7 @@ class Pomcp:
         model = self.model
         if depth >= self.options.max_depth:
             return 0.0
-        if hasattr(model, "is_terminal") and bool(model.is_terminal(s)[0]):
+        if model.has_terminal_states and bool(model.is_terminal(s)[0]):
             return 0.0
         a = self._ucb(node)
         s2, r, o = model.step(s, self.rng.random(1), a)
@@ -156,7 +159,7 @@ class Pomcp:
         total, scale = 0.0, 1.0
         zero = np.zeros(1, np.int64)
         for _ in range(depth, end):
-            if hasattr(model, "is_terminal") and bool(model.is_terminal(s)[0]):
+            if model.has_terminal_states and bool(model.is_terminal(s)[0]):
                 return total
             if opt.rollout == "random":
                 a = int(self.rng.integers(model.num_actions))

@@ -6,9 +6,11 @@ action, :meth:`POMDPModel.step` returns the same next states, rewards and observ
 Everything is vectorised over a leading batch axis (scenarios, particles); there is no per-state
 Python call on a solver's hot path.
 
-A model may also offer ``default_policy_value(states, groups, num_groups) -> (B,)``, the exact
-return of its default policy computed without stepping (RockSample does); the solvers then use it
-instead of a rollout.
+Three parts of a model are optional, declared on :class:`POMDPModel` with neutral defaults in
+:class:`ModelDefaults`: terminal states (``has_terminal_states``, ``is_terminal``), the exact value
+of a blind tail policy (``tail_value``, for truncated rollouts), and the exact return of the
+default policy computed without stepping (``default_policy_value``, which RockSample has; the
+solvers then use it instead of a rollout).
 
 The lower bound of a node is the value of a *belief-based* default policy: the model maps a group
 of scenarios (the particles of one node) to one action for the whole group, so the rollout is a
@@ -24,7 +26,9 @@ import numpy as np
 
 __all__ = [
     "POMDPModel",
-    "ParticleBelief",
+    "ModelDefaults",
+    "StateParticles",
+    "search_budget",
     "BeliefDepletedError",
     "rollout_values",
     "categorical_from_uniform",
@@ -71,6 +75,52 @@ class POMDPModel(Protocol):
         over beliefs and its value lower-bounds the optimum (DESPOT's L0).
         """
         ...
+
+    has_terminal_states: bool
+    """Whether :meth:`is_terminal` can hold anywhere (the solvers skip the test when it cannot)."""
+
+    def is_terminal(self, states: np.ndarray) -> np.ndarray:
+        """(B,) bool: the state is terminal (it steps to itself with reward 0)."""
+        ...
+
+    def tail_value(self, states: np.ndarray) -> np.ndarray:
+        """(B,) exact value of the blind policy a truncated rollout follows from each state."""
+        ...
+
+    def default_policy_value(self, states: np.ndarray, groups: np.ndarray, num_groups: int) -> np.ndarray | None:
+        """(B,) the default policy's exact return from each row, or None to roll it out."""
+        ...
+
+
+class ModelDefaults:
+    """The optional parts of :class:`POMDPModel` with their neutral defaults; models inherit and override."""
+
+    has_terminal_states = False
+
+    def is_terminal(self, states: np.ndarray) -> np.ndarray:
+        """No terminal states."""
+        return np.zeros(len(states), dtype=bool)
+
+    def tail_value(self, states: np.ndarray) -> np.ndarray:
+        """No blind tail policy: truncated rollouts need one."""
+        raise NotImplementedError(f"{type(self).__name__} has no tail_value: roll out to the full depth (rollout_depth None)")
+
+    def default_policy_value(self, states: np.ndarray, groups: np.ndarray, num_groups: int) -> np.ndarray | None:
+        """No closed form: the solvers roll the default policy out."""
+        return None
+
+
+def search_budget(planner, seconds: float) -> tuple[float | None, int]:
+    """The planner's budget rule for one search: (time budget in seconds or None, trial budget).
+
+    A trial budget (``planner.max_trials > 0``) replaces the time budget, which makes a seeded
+    search deterministic; otherwise the search gets ``seconds`` and no trial limit.
+
+    Args:
+        planner: :class:`tracker.config.PlannerConfig`.
+        seconds: the time this search may take when no trial budget is set.
+    """
+    return (None, planner.max_trials) if planner.max_trials > 0 else (seconds, 0)
 
 
 class BeliefDepletedError(RuntimeError):
@@ -120,7 +170,7 @@ def rollout_values(
 ) -> np.ndarray:
     """Discounted return of the model's default policy from each row, rolled out in one batch.
 
-    Rows whose state is terminal (``model.is_terminal``, when the model has it) are dropped from
+    Rows whose state is terminal (``model.is_terminal``, for a model with terminal states) are dropped from
     the batch as soon as they end. With ``tail=True`` the rollout stops after the streams' T steps
     and adds gamma^T ``model.tail_value(s_T)``, the exact value of a blind policy the model
     follows from there (so the sum stays the value of one executable policy, a valid lower bound).
@@ -140,7 +190,7 @@ def rollout_values(
     scale = 1.0
     rows = np.arange(m)
     s, g = states, groups
-    has_terminal = hasattr(model, "is_terminal")
+    has_terminal = model.has_terminal_states
     for t in range(horizon):
         actions = np.asarray(model.default_policy(s, g, num_groups), dtype=np.int64)[g]
         s, r, _ = model.step(s, random_streams[rows, t], actions)
@@ -158,8 +208,8 @@ def rollout_values(
 
 
 @dataclass
-class ParticleBelief:
-    """An unweighted-on-entry, weighted particle belief over a discrete model's states.
+class StateParticles:
+    """A weighted particle belief over a discrete model's states (the solvers' belief between steps).
 
     Attributes:
         states: (N, ...) particles.
@@ -170,7 +220,7 @@ class ParticleBelief:
     weights: np.ndarray
 
     @classmethod
-    def from_model(cls, model: POMDPModel, n: int, rng: np.random.Generator) -> "ParticleBelief":
+    def from_model(cls, model: POMDPModel, n: int, rng: np.random.Generator) -> "StateParticles":
         """N particles from the model's initial belief, equal weights."""
         states = model.sample_initial(n, rng)
         return cls(states=states, weights=np.full(len(states), 1.0 / len(states)))
@@ -194,7 +244,7 @@ class ParticleBelief:
         idx = rng.choice(len(self.weights), size=n, p=self.weights)
         return self.states[idx]
 
-    def update(self, model: POMDPModel, action: int, observation: int, rng: np.random.Generator, *, max_retries: int = 20) -> "ParticleBelief":
+    def update(self, model: POMDPModel, action: int, observation: int, rng: np.random.Generator, *, max_retries: int = 20) -> "StateParticles":
         """b'(s') proportional to Z(s', a, o) sum_s T(s, a, s') b(s) (eq. 22-23), by simulation.
 
         Each particle is stepped with a fresh random number and weighted by p(o | s', a). When no
@@ -209,10 +259,10 @@ class ParticleBelief:
             like = model.observation_probability(np.full(n, observation, dtype=np.int64), nxt, action)
             new_w = w * like
             if new_w.sum() > 0:
-                belief = ParticleBelief(states=nxt, weights=new_w)
+                belief = StateParticles(states=nxt, weights=new_w)
                 if belief.ess < 0.5 * n:
                     idx = _systematic(belief.weights, n, rng)
-                    belief = ParticleBelief(states=belief.states[idx], weights=np.full(n, 1.0 / n))
+                    belief = StateParticles(states=belief.states[idx], weights=np.full(n, 1.0 / n))
                 return belief
             src = self.sample(n, rng)
             w = np.full(n, 1.0 / n)

@@ -23,6 +23,7 @@ from typing import Any, Sequence
 
 from tracker.assets import asset_path
 from tracker.config import TrackerConfig
+from tracker.decision import METHODS
 
 from ._serve import serve_until_interrupted
 
@@ -216,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="random seed (reproduces the run)")
     p.add_argument("--port", type=int, default=8080, help="HTTP port (default 8080; a busy port moves to the next)")
     p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; 0.0.0.0 to share)")
-    p.add_argument("--method", choices=("despot", "pomcp", "greedy", "passive"), default=None,
+    p.add_argument("--method", choices=METHODS, default=None,
                    help="decision method (default: the config's, despot)")
     p.add_argument("--config", default=None, help="TOML configuration file (default: paper defaults)")
     p.add_argument("--log", default=None, metavar="RUN.mcap", help="record the run for `activetrack replay`")

@@ -26,6 +26,8 @@ import sys
 import time
 from typing import Any, Sequence
 
+from tracker.decision import METHODS
+
 __all__ = ["main", "build_parser", "RosSession", "start_session"]
 
 
@@ -39,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log", default=None, metavar="RUN.mcap", help="write the run log here")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     p.add_argument("--seed", type=int, default=0, help="seed of the agent's random generator")
-    p.add_argument("--method", choices=("despot", "pomcp", "greedy", "passive"), default=None, help="decision method")
+    p.add_argument("--method", choices=METHODS, default=None, help="decision method")
     p.add_argument("--host", default="127.0.0.1", help="dashboard bind address")
     p.add_argument("--port", type=int, default=8080, help="dashboard port")
     p.add_argument("--token", default=os.environ.get("ACTIVETRACK_TOKEN") or None,

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..pomdp import ModelDefaults
+
 __all__ = ["RockSample", "ROCKSAMPLE_LAYOUTS"]
 
 NORTH, SOUTH, EAST, WEST, SAMPLE = range(5)
@@ -29,7 +31,7 @@ ROCKSAMPLE_LAYOUTS: dict[tuple[int, int], tuple[tuple[int, int], list[tuple[int,
 """Fixed benchmark layouts (start, rock positions as (x, y)) of the standard RockSample maps."""
 
 
-class RockSample:
+class RockSample(ModelDefaults):
     """RockSample(n, k); fixed layouts for (7, 8) and (11, 11), random rocks from ``seed`` otherwise."""
 
     num_observations = 3
@@ -66,6 +68,8 @@ class RockSample:
     def decode(self, states: np.ndarray):
         cell, bits = np.divmod(states, self._nb)
         return cell, bits
+
+    has_terminal_states = True
 
     def is_terminal(self, states: np.ndarray) -> np.ndarray:
         return states // self._nb == self.terminal_cell

@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..pomdp import ModelDefaults
+
 
 __all__ = ["Tag", "TAG_CELLS"]
 
@@ -44,7 +46,7 @@ TAG_CELLS: list[tuple[int, int]] = _cells()
 _MOVES = {NORTH: (0, 1), SOUTH: (0, -1), EAST: (1, 0), WEST: (-1, 0)}
 
 
-class Tag:
+class Tag(ModelDefaults):
     """The Tag POMDP (see module docstring). Observations: 0 opponent not seen, 1 seen, 2 terminal."""
 
     num_cells = 29
@@ -151,6 +153,8 @@ class Tag:
         self._mdp_value = self._value_iteration()
 
     # -- model interface ------------------------------------------------------------------------
+    has_terminal_states = True
+
     def is_terminal(self, states: np.ndarray) -> np.ndarray:
         return states == self.terminal
 
