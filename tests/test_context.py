@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from tracker.config import ContextConfig, SensorConfig
-from tracker.context import ContextEstimator, ContextModel
+from tracker.context import ContextEstimator, ContextObservationModel, ContextTransitionModel
+from tracker.sensor import depth_coefficient
 from tracker.features import FeatureExtractor
 from tracker.types import Action, CameraIntrinsics, Context, Detection, Frame, InvalidInputError, RobotConfiguration
 
@@ -29,12 +30,12 @@ def hand_likelihood(table, theta, visible_target_scale=1.0):
 
 def test_observation_likelihood_is_the_product_for_all_16_combinations():
     cfg = ContextConfig()
-    model = ContextModel(cfg, SensorConfig())
-    batch = model.observation_likelihood(ALL_THETAS)
+    model = ContextObservationModel(cfg, SensorConfig())
+    batch = model.likelihood(ALL_THETAS)
     assert batch.shape == (16, 4)
     for theta, row in zip(ALL_THETAS, batch):
         expected = hand_likelihood(cfg.observation_table, theta)
-        np.testing.assert_allclose(model.observation_likelihood(theta), expected, rtol=1e-12)
+        np.testing.assert_allclose(model.likelihood(theta), expected, rtol=1e-12)
         np.testing.assert_allclose(row, expected, rtol=1e-12)
     # a proper distribution over the 16 observations for each state
     np.testing.assert_allclose(batch.sum(axis=0), np.ones(4), rtol=1e-12)
@@ -43,18 +44,18 @@ def test_observation_likelihood_is_the_product_for_all_16_combinations():
 def test_depth_coefficient_scales_visible_target_entry():
     sensor = SensorConfig(d_max=10.0, depth_slope=2.0)
     cfg = ContextConfig()
-    model = ContextModel(cfg, sensor)
+    model = ContextObservationModel(cfg, sensor)
     # xi(d_max) = 1/2; xi(d_max + ln 3 / beta) = 1/4
-    assert float(model.depth_coefficient(10.0)) == pytest.approx(0.5)
-    assert float(model.depth_coefficient(10.0 + math.log(3.0) / 2.0)) == pytest.approx(0.25)
+    assert float(depth_coefficient(10.0, sensor)) == pytest.approx(0.5)
+    assert float(depth_coefficient(10.0 + math.log(3.0) / 2.0, sensor)) == pytest.approx(0.25)
     for theta in ALL_THETAS:
-        got = model.observation_likelihood(theta, target_distance=10.0)
+        got = model.likelihood(theta, target_distance=10.0)
         np.testing.assert_allclose(got, hand_likelihood(cfg.observation_table, theta, 0.5), rtol=1e-12)
 
 
 def test_update_equals_brute_force_bayes():
     cfg = ContextConfig(belief_floor=0.0)
-    model = ContextModel(cfg, SensorConfig())
+    model = ContextEstimator(cfg, SensorConfig())
     rng = np.random.default_rng(3)
     for _ in range(20):
         prior = rng.dirichlet(np.ones(4))
@@ -62,17 +63,17 @@ def test_update_equals_brute_force_bayes():
             lik = hand_likelihood(cfg.observation_table, theta)
             joint = [lik[s] * prior[s] for s in range(4)]
             expected = np.array(joint) / sum(joint)
-            np.testing.assert_allclose(model.update(prior, theta), expected, rtol=1e-10)
+            np.testing.assert_allclose(model.correct(prior, theta), expected, rtol=1e-10)
 
 
 def test_update_floor_keeps_ratios_of_the_rest():
     cfg = ContextConfig(belief_floor=1e-3)
-    model = ContextModel(cfg, SensorConfig())
+    model = ContextEstimator(cfg, SensorConfig())
     prior = np.array([0.9, 0.05, 0.04, 0.01])
     theta = [1.0, 0.0, 0.0, 0.0]
     lik = hand_likelihood(cfg.observation_table, theta)
     raw = lik * prior / np.sum(lik * prior)
-    post = model.update(prior, theta)
+    post = model.correct(prior, theta)
     assert post.sum() == pytest.approx(1.0)
     floor = np.array([1e-3, 1e-3, 1e-3, 0.0])  # Irrecoverable has no floor
     assert np.all(post >= floor - 1e-15)
@@ -85,12 +86,12 @@ def test_update_floor_keeps_ratios_of_the_rest():
 
 def test_transition_matrices_are_stochastic_and_predict_follows_eq_22_27():
     cfg = ContextConfig(per_frame_transition_scale=0.05)
-    model = ContextModel(cfg, SensorConfig())
-    np.testing.assert_array_equal(model.transition_matrix(None), np.eye(4))
+    model = ContextEstimator(cfg, SensorConfig())
+    np.testing.assert_array_equal(model.transitions.matrix(None), np.eye(4))
     b = np.array([0.6, 0.2, 0.15, 0.05])
     for action, table in [(Action.TRACK, cfg.transition_track), (Action.SEARCH, cfg.transition_search),
                           (Action.ACTIVE_MOVE, cfg.transition_active_move)]:
-        t = model.transition_matrix(action)
+        t = model.transitions.matrix(action)
         assert t.shape == (4, 4) and np.all(t >= 0.0)
         np.testing.assert_allclose(t.sum(axis=1), np.ones(4), atol=1e-12)
         # completed: b'(s') = sum_s T(s, a, s') b(s), written out
@@ -99,7 +100,7 @@ def test_transition_matrices_are_stochastic_and_predict_follows_eq_22_27():
         running = [0.95 * b[s2] + 0.05 * expected[s2] for s2 in range(4)]
         np.testing.assert_allclose(model.predict(b, action, completed=False), running, rtol=1e-12)
     np.testing.assert_allclose(model.predict(b, None, completed=True), b)
-    paper = ContextModel(ContextConfig(per_frame_transition_scale=0.0), SensorConfig())
+    paper = ContextEstimator(ContextConfig(per_frame_transition_scale=0.0), SensorConfig())
     np.testing.assert_allclose(paper.predict(b, Action.SEARCH, completed=False), b)  # eq. 27: I while active
 
 
@@ -144,7 +145,7 @@ def test_target_under_growing_box_becomes_occluded_within_a_few_frames():
     beliefs = run_frames(est, ex, lost)
     first = next(i for i, b in enumerate(beliefs) if b[Context.OCCLUDED] > 0.5)
     assert first <= 2  # third frame at the latest
-    assert ContextModel.most_likely(beliefs[-1]) is Context.OCCLUDED
+    assert Context(int(np.argmax(beliefs[-1]))) is Context.OCCLUDED
     assert beliefs[-1][Context.DISAPPEARANCE] < 0.05
 
 
@@ -156,7 +157,7 @@ def test_vanishing_target_with_a_person_in_view_becomes_disappearance():
     beliefs = run_frames(est, ex, [(2.0 + 0.1 * k, [person]) for k in range(5)])
     first = next(i for i, b in enumerate(beliefs) if b[Context.DISAPPEARANCE] > 0.5)
     assert first <= 3
-    assert ContextModel.most_likely(beliefs[-1]) is Context.DISAPPEARANCE
+    assert Context(int(np.argmax(beliefs[-1]))) is Context.DISAPPEARANCE
     assert beliefs[-1][Context.OCCLUDED] < 0.05
 
 
@@ -173,9 +174,9 @@ def test_vanishing_target_with_a_person_in_view_becomes_disappearance():
     ],
 )
 def test_bad_inputs_raise_with_clear_messages(belief, theta, message):
-    model = ContextModel(ContextConfig(), SensorConfig())
+    model = ContextEstimator(ContextConfig(), SensorConfig())
     with pytest.raises(InvalidInputError) as err:
-        model.update(belief, theta)
+        model.correct(belief, theta)
     assert message in str(err.value)
 
 
@@ -198,4 +199,4 @@ def test_estimator_belief_unchanged_after_bad_input():
     np.testing.assert_allclose(est.belief, [0.5, 0.25, 0.125, 0.125])
     est.reset()
     np.testing.assert_allclose(est.belief, ContextConfig().initial_belief)
-    assert ContextModel.most_likely(est.belief) is Context.VISIBLE
+    assert Context(int(np.argmax(est.belief))) is Context.VISIBLE

@@ -7,14 +7,9 @@ import pytest
 from scipy import stats
 
 from tracker.config import TrackerConfig
-from tracker.context_pomdp import (
-    ContextModel,
-    ContextPlanner,
-    PlanningInput,
-    decode_theta,
-    depth_coefficient,
-    encode_theta,
-)
+from tracker.context import ContextEstimator, decode_theta, encode_theta
+from tracker.context_pomdp import ContextPlanner, ContextPOMDP, PlanningInput
+from tracker.sensor import depth_coefficient
 from tracker.types import Action, Context, InvalidInputError, WorldMap
 
 CFG = TrackerConfig()
@@ -55,8 +50,8 @@ def test_pomcp_method_agrees_on_a_clear_case():
     assert decision.action == Action.ACTIVE_MOVE
 
 
-def _model(**kw) -> ContextModel:
-    return ContextModel(CFG, grid_shape=(20, 20), resolution=0.5, info_gain=np.array([0.2, 0.4, 0.9]), **kw)
+def _model(**kw) -> ContextPOMDP:
+    return ContextPOMDP(CFG, grid_shape=(20, 20), resolution=0.5, info_gain=np.array([0.2, 0.4, 0.9]), **kw)
 
 
 def _random_states(n: int, rng) -> np.ndarray:
@@ -78,12 +73,28 @@ def test_observation_model_is_the_product_with_the_depth_coefficient():
     theta = encode_theta(1, 0, 1, 1)
     expected = table[0, 0] * 0.5 * (1 - table[1, 0]) * table[2, 0] * table[3, 0]
     assert model.observation_probability(np.array([theta]), s, 0)[0] == pytest.approx(expected)
-    assert depth_coefficient(10.0, 2.0, 10.0) == pytest.approx(0.5)
-    assert depth_coefficient(0.0, 2.0, 10.0) == pytest.approx(1 / (1 + np.exp(-20.0)))
+    assert (CFG.sensor.d_max, CFG.sensor.depth_slope) == (10.0, 2.0)
+    assert depth_coefficient(10.0, CFG.sensor) == pytest.approx(0.5)
+    assert depth_coefficient(0.0, CFG.sensor) == pytest.approx(1 / (1 + np.exp(-20.0)))
     s_occ = np.array([[Context.OCCLUDED, 0, 0, 16, 12]])  # no xi outside Visible
     assert model.observation_probability(np.array([theta]), s_occ, 0)[0] == pytest.approx(
         table[0, 1] * (1 - table[1, 1]) * table[2, 1] * table[3, 1])
     assert decode_theta(theta).tolist() == [1, 0, 1, 1]
+
+
+def test_the_planner_and_the_filter_share_one_observation_model():
+    # p(Theta | s) of a POMDP state is the filter's likelihood of Theta at the state's context,
+    # with the robot-target cell distance as the detection distance: the same numbers, exactly.
+    model = _model()
+    filter_model = ContextEstimator(CFG.context, CFG.sensor).observations
+    rng = np.random.default_rng(5)
+    states = _random_states(64, rng)
+    d = 0.5 * np.hypot(states[:, 1] - states[:, 3], states[:, 2] - states[:, 4])
+    for o in range(16):
+        planner = model.observation_probability(np.full(64, o), states, 0)
+        filt = np.array([filter_model.likelihood(decode_theta(o).astype(float), target_distance=float(di))[c]
+                         for c, di in zip(states[:, 0], d)])
+        np.testing.assert_array_equal(planner, filt)
 
 
 def test_sampled_observations_follow_the_observation_model():

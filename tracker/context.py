@@ -1,15 +1,19 @@
-"""Context belief b(s) over (Visible, Occluded, Disappearance, Irrecoverable), paper section 3.3.
+"""The context model by role, and the context belief b(s) it drives (paper section 3.3).
 
-The belief follows the POMDP recursion of eq. 22-23:
+The contexts are Visible, Occluded, Disappearance and Irrecoverable. Two models, each one
+definition shared by the filter's belief (:class:`ContextEstimator`) and the planner's POMDP
+(:class:`tracker.context_pomdp.ContextPOMDP`):
 
-* prediction (eq. 22) ``b'(s') = sum_s T(s, a, s') b(s)`` with the action-dependent transitions of
-  fig. 4, applied as in eq. 27: the full T when the running action completes; while it runs the
-  paper applies the identity, here a small leak ``(1 - k) I + k T`` with
-  ``k = ContextConfig.per_frame_transition_scale`` so that a loss can be recognised before the action
-  ends (k = 0 is the paper's rule);
-* correction (eq. 23) ``b(s) = eta p(Theta | s) b'(s)`` with the feature likelihood
-  ``p(Theta | s) = prod_i p(theta_i | s)`` that follows eq. 31, whose Visible entry for theta_Target is
-  scaled by the depth coefficient xi(d) of eq. 32.
+* :class:`ContextTransitionModel`, T(c, a, c') of fig. 4, applied as in eq. 27: the full T when
+  the running action completes; while it runs the paper applies the identity, here a small leak
+  ``(1 - k) I + k T`` with ``k = ContextConfig.per_frame_transition_scale`` so that a loss can be
+  recognised before the action ends (k = 0 is the paper's rule);
+* :class:`ContextObservationModel`, p(Theta | c) = prod_i p(theta_i | c) after eq. 31, whose
+  Visible entry for theta_Target is scaled by the depth coefficient xi(d) of eq. 32.
+
+The belief follows the POMDP recursion of eq. 22-23: prediction ``b'(s') = sum_s T(s, a, s') b(s)``
+(eq. 22), correction ``b(s) = eta p(Theta | s) b'(s)`` (eq. 23). The reward model, which only the
+planner needs, is :class:`tracker.context_pomdp.ContextRewardModel`.
 
 Matrices are indexed [s, s'] (rows: from, columns: to); vectors by :class:`~tracker.types.Context`.
 """
@@ -24,9 +28,20 @@ from .config import ContextConfig, SensorConfig
 from .sensor import depth_coefficient
 from .types import Action, Context, InvalidInputError
 
-__all__ = ["ContextBelief", "ContextModel", "ContextEstimator"]
+__all__ = [
+    "ContextBelief",
+    "ContextTransitionModel",
+    "ContextObservationModel",
+    "ContextEstimator",
+    "encode_theta",
+    "decode_theta",
+    "NUM_OBSERVATIONS",
+]
 
 NUM_CONTEXTS = len(Context)
+
+NUM_OBSERVATIONS = 16
+"""|Z|: the four binary features of Theta (eq. 31), as the planner's observation."""
 
 
 def _check_belief(belief, what: str = "context belief") -> np.ndarray:
@@ -42,61 +57,106 @@ def _check_belief(belief, what: str = "context belief") -> np.ndarray:
     return b
 
 
-class ContextModel:
-    """Transitions, feature likelihood and the Bayes recursion of the context belief (eq. 22-23, 27, 31-32).
+class ContextTransitionModel:
+    """T(c, a, c'), the context transitions of fig. 4 (eq. 22, 27), shared by the filter and the planner.
 
     Args:
-        cfg: the context section (observation table, transition matrices, floor, per-frame leak).
+        cfg: the context section (``transition_track/_search/_active_move``, the per-frame leak).
+
+    Attributes:
+        matrices: (3, 4, 4) T[a, c, c'] indexed by :class:`~tracker.types.Action`, rows from, columns to.
+    """
+
+    def __init__(self, cfg: ContextConfig) -> None:
+        self.cfg = cfg
+        self.matrices = np.array([cfg.transition_track, cfg.transition_search, cfg.transition_active_move],
+                                 dtype=np.float64)
+
+    def matrix(self, action: Action | None) -> np.ndarray:
+        """T(c, a, c') as a (4, 4) row-stochastic matrix; the identity for no action."""
+        if action is None:
+            return np.eye(NUM_CONTEXTS)
+        try:
+            return self.matrices[Action(action)].copy()
+        except ValueError:
+            raise InvalidInputError(f"context transition: unknown action {action!r}") from None
+
+    def per_frame(self, action: Action | None, *, completed: bool) -> np.ndarray:
+        """The transition of one frame (eq. 27): T once the action has completed, else (1 - k) I + k T.
+
+        The paper applies the identity while an action runs (k = ``per_frame_transition_scale`` = 0);
+        a small leak lets a loss be recognised before the action ends.
+        """
+        t = self.matrix(action)
+        if completed:
+            return t
+        k = self.cfg.per_frame_transition_scale
+        return (1.0 - k) * np.eye(NUM_CONTEXTS) + k * t
+
+
+class ContextObservationModel:
+    """p(Theta | c) = prod_i p(theta_i | c) after eq. 31, shared by the filter and the planner.
+
+    ``cfg.observation_table[i][c]`` is p(theta_i = 1 | c). In Visible, p(theta_Target = 1) is
+    multiplied by the depth coefficient xi(d) of eq. 32 (:func:`tracker.sensor.depth_coefficient`).
+    The two users differ on purpose in what they know: the filter gives d as the measured
+    camera-target distance and the in-view share m of the particle belief, the planner gives d as
+    its robot-target cell distance and no m (its states carry no view).
+
+    Args:
+        cfg: the context section (observation table).
         sensor: the sensor section (beta = depth_slope and d_max of eq. 32).
     """
 
     def __init__(self, cfg: ContextConfig, sensor: SensorConfig) -> None:
-        self.cfg = cfg
-        # Irrecoverable has no floor: no feature tells it from Disappearance, so it is reached
-        # through the transitions of fig. 4 (failed actions) and the failure timeout only.
-        self._floor = np.full(NUM_CONTEXTS, cfg.belief_floor)
-        self._floor[Context.IRRECOVERABLE] = 0.0
+        self.table = np.asarray(cfg.observation_table, dtype=np.float64)  # [feature i, context c]
         self.sensor = sensor
-        self._p1 = np.asarray(cfg.observation_table, dtype=np.float64)  # [feature i, state s] = p(theta_i=1|s)
-        self._transitions = {
-            Action.TRACK: np.asarray(cfg.transition_track, dtype=np.float64),
-            Action.SEARCH: np.asarray(cfg.transition_search, dtype=np.float64),
-            Action.ACTIVE_MOVE: np.asarray(cfg.transition_active_move, dtype=np.float64),
-        }
 
-    def transition_matrix(self, action: Action | None) -> np.ndarray:
-        """T(s, a, s') as a (4, 4) row-stochastic matrix, rows s and columns s' (fig. 4); identity for None."""
-        if action is None:
-            return np.eye(NUM_CONTEXTS)
-        try:
-            return self._transitions[Action(action)].copy()
-        except (ValueError, KeyError):
-            raise InvalidInputError(f"context transition: unknown action {action!r}") from None
-
-    def depth_coefficient(self, d: float | np.ndarray) -> np.ndarray:
-        """xi(d) of eq. 32 with beta = sensor.depth_slope and d_max = sensor.d_max."""
-        return depth_coefficient(d, self.sensor)
-
-    def observation_likelihood(self, theta, *, target_distance: float | None = None, in_view: float | None = None) -> np.ndarray:
-        """p(Theta | s) = prod_i p(theta_i | s) for each state s (after eq. 31).
+    def feature_probabilities(self, contexts, *, distance=None, in_view: float | None = None) -> np.ndarray:
+        """p(theta_i = 1 | c) for each row: (B,) contexts -> (B, 4) over the features of Theta.
 
         Args:
-            theta: (..., 4) features (theta_Target, theta_OR, theta_Depth, theta_Human) in [0, 1]; 0/1
-                normally, fractional values interpolate linearly between the two outcomes.
-            target_distance: camera-target distance d; when given, p(theta_Target = 1 | Visible) is
-                multiplied by xi(d) of eq. 32.
+            contexts: (B,) context indices.
+            distance: camera-target distance d (a number, or (B,)); when given, Visible's
+                p(theta_Target = 1) is multiplied by xi(d) (eq. 32).
             in_view: share m of the target belief inside the current field of view (occlusion
                 aware). As in the sensor model of eq. 13, a Visible target is detected with the
-                table's probability only if it is in f(q); outside it detections come at the
-                false-detection rate of the other states: p(theta_Target=1 | V) = m p_V + (1 - m) p_O.
-                So a miss while the belief lies outside the view is no evidence against Visible.
+                table's probability only if it is in f(q); outside it, detections come at the false
+                detection rate of Occluded: p(theta_Target = 1 | V) = m p_V + (1 - m) p_O. So a miss
+                while the belief lies outside the view is no evidence against Visible.
+        """
+        c = np.asarray(contexts, dtype=np.int64)
+        p = self.table[:, c].T.copy()
+        visible = c == Context.VISIBLE
+        if distance is not None:
+            p[:, 0] = np.where(visible, p[:, 0] * depth_coefficient(distance, self.sensor), p[:, 0])
+        if in_view is not None:
+            m = float(in_view)
+            p[:, 0] = np.where(visible, m * p[:, 0] + (1.0 - m) * self.table[0, Context.OCCLUDED], p[:, 0])
+        return p
+
+    @staticmethod
+    def probability(theta: np.ndarray, feature_probabilities: np.ndarray) -> np.ndarray:
+        """p(Theta | c) = prod_i p(theta_i | c): theta (..., 4) in [0, 1] against (..., 4) p(theta_i = 1 | c).
+
+        Fractional features interpolate linearly between the two outcomes.
+        """
+        return np.prod(theta * feature_probabilities + (1.0 - theta) * (1.0 - feature_probabilities), axis=-1)
+
+    def likelihood(self, theta, *, target_distance: float | None = None, in_view: float | None = None) -> np.ndarray:
+        """p(Theta | c) for each context c: the filter's likelihood of a measured Theta (eq. 23).
+
+        Args:
+            theta: (..., 4) features (theta_Target, theta_OR, theta_Depth, theta_Human) in [0, 1].
+            target_distance: the detection's camera distance d, or None.
+            in_view: the in-view share m (see :meth:`feature_probabilities`), or None.
 
         Returns:
-            (..., 4) likelihood per state (V, O, D, I).
+            (..., 4) likelihood per context (V, O, D, I).
 
         Raises:
             InvalidInputError: theta has the wrong last dimension, or non-finite or out-of-range values;
-                target_distance is non-finite or negative.
+                target_distance is non-finite or negative; in_view is not a fraction.
         """
         th = np.asarray(theta, dtype=np.float64)
         if th.ndim == 0 or th.shape[-1] != 4:
@@ -105,65 +165,25 @@ class ContextModel:
             raise InvalidInputError(f"context features: non-finite value in theta {th.tolist()}")
         if np.any((th < 0.0) | (th > 1.0)):
             raise InvalidInputError(f"context features: values must lie in [0, 1], got {th.tolist()}")
-        p1 = self._p1
-        if target_distance is not None:
-            if not (isinstance(target_distance, (int, float, np.floating, np.integer)) and np.isfinite(target_distance) and target_distance >= 0.0):
-                raise InvalidInputError(f"context features: target_distance must be a finite distance >= 0, got {target_distance!r}")
-            p1 = p1.copy()
-            p1[0, Context.VISIBLE] *= float(self.depth_coefficient(float(target_distance)))
-        if in_view is not None:
-            if not (isinstance(in_view, (int, float, np.floating, np.integer)) and 0.0 <= in_view <= 1.0):
-                raise InvalidInputError(f"context features: in_view must be a fraction in [0, 1], got {in_view!r}")
-            p1 = p1.copy()
-            m = float(in_view)
-            p1[0, Context.VISIBLE] = m * p1[0, Context.VISIBLE] + (1.0 - m) * p1[0, Context.OCCLUDED]
-        # p(theta_i | s) = theta_i p1[i, s] + (1 - theta_i) (1 - p1[i, s]); product over features i.
-        per_feature = th[..., :, None] * p1 + (1.0 - th[..., :, None]) * (1.0 - p1)
-        return np.prod(per_feature, axis=-2)
+        if target_distance is not None and not (
+            isinstance(target_distance, (int, float, np.floating, np.integer)) and np.isfinite(target_distance) and target_distance >= 0.0
+        ):
+            raise InvalidInputError(f"context features: target_distance must be a finite distance >= 0, got {target_distance!r}")
+        if in_view is not None and not (isinstance(in_view, (int, float, np.floating, np.integer)) and 0.0 <= in_view <= 1.0):
+            raise InvalidInputError(f"context features: in_view must be a fraction in [0, 1], got {in_view!r}")
+        p = self.feature_probabilities(np.arange(NUM_CONTEXTS), distance=target_distance, in_view=in_view)
+        return self.probability(th[..., None, :], p)
 
-    def predict(self, belief, action: Action | None, *, completed: bool) -> np.ndarray:
-        """Prediction of eq. 22 with the asynchronous transitions of eq. 27.
 
-        ``b'(s') = sum_s M(s, s') b(s)`` where M = T(., a, .) once the action has completed, and
-        M = (1 - k) I + k T while it runs (k = cfg.per_frame_transition_scale; the paper's eq. 27 applies I,
-        the small leak lets a loss be recognised before the action ends). ``action=None`` keeps b.
+def encode_theta(target: int, overlap: int, depth: int, human: int) -> int:
+    """Theta = (theta_Target, theta_OR, theta_Depth, theta_Human) -> 0..15 (bit i = feature i), the planner's observation."""
+    return int(bool(target)) | int(bool(overlap)) << 1 | int(bool(depth)) << 2 | int(bool(human)) << 3
 
-        Raises:
-            InvalidInputError: the belief is malformed (wrong shape, NaN/inf, negative, all zero).
-        """
-        b = _check_belief(belief)
-        b = b / b.sum()
-        t = self.transition_matrix(action)
-        if not completed:
-            k = self.cfg.per_frame_transition_scale
-            t = (1.0 - k) * np.eye(NUM_CONTEXTS) + k * t
-        out = b @ t
-        return out / out.sum()
 
-    def update(self, belief, theta, *, target_distance: float | None = None, in_view: float | None = None) -> np.ndarray:
-        """Correction of eq. 23: b(s) = eta p(Theta | s) b'(s), then floored at cfg.belief_floor.
-
-        Entries below the floor are raised to it and the others rescaled so that the sum stays 1;
-        entries above the floor keep their ratios.
-
-        Raises:
-            InvalidInputError: a malformed belief or theta (see :meth:`observation_likelihood`).
-        """
-        b = _check_belief(belief)
-        b = b / b.sum()
-        lik = self.observation_likelihood(theta, target_distance=target_distance, in_view=in_view)
-        if lik.shape != (NUM_CONTEXTS,):
-            raise InvalidInputError(f"context features: expected one feature vector of 4, got shape {np.shape(theta)}")
-        post = lik * b
-        total = post.sum()
-        if not (np.isfinite(total) and total > 0.0):
-            raise InvalidInputError(f"context update: posterior vanished (likelihood {lik.tolist()}, belief {b.tolist()})")
-        return _apply_floor(post / total, self._floor)
-
-    @staticmethod
-    def most_likely(belief) -> Context:
-        """argmax_s b(s) as a :class:`~tracker.types.Context`."""
-        return Context(int(np.argmax(_check_belief(belief))))
+def decode_theta(observation: int | np.ndarray) -> np.ndarray:
+    """0..15 -> (..., 4) array of the feature bits (theta_Target, theta_OR, theta_Depth, theta_Human)."""
+    o = np.asarray(observation, dtype=np.int64)
+    return (o[..., None] >> np.arange(4)) & 1
 
 
 def _apply_floor(b: np.ndarray, floor: float | np.ndarray) -> np.ndarray:
@@ -213,17 +233,29 @@ class ContextBelief(Protocol):
 
 
 class ContextEstimator:
-    """Holds the context belief and advances it one frame at a time (eq. 22-23, 27).
+    """The naive-Bayes context belief of eq. 22-23, advanced one frame at a time (a :class:`ContextBelief`).
 
-    The initial belief is ``cfg.initial_belief`` (the target in view).
+    The initial belief is ``cfg.initial_belief`` (the target in view). Each frame predicts with the
+    running action's transitions (eq. 22, 27) and corrects with the features Theta (eq. 23); the
+    result is floored at ``cfg.belief_floor`` except on Irrecoverable, which no feature tells from
+    Disappearance: it is reached through the transitions of fig. 4 (failed actions) and the
+    failure timeout only.
+
+    Args:
+        cfg: the context section.
+        sensor: the sensor section (eq. 32).
     """
 
     def __init__(self, cfg: ContextConfig, sensor: SensorConfig) -> None:
-        self.model = ContextModel(cfg, sensor)
+        self.cfg = cfg
+        self.transitions = ContextTransitionModel(cfg)
+        self.observations = ContextObservationModel(cfg, sensor)
+        self._floor = np.full(NUM_CONTEXTS, cfg.belief_floor)
+        self._floor[Context.IRRECOVERABLE] = 0.0
         self.reset()
 
     def initial_belief(self) -> np.ndarray:
-        return np.array(self.model.cfg.initial_belief, dtype=np.float64)
+        return np.array(self.cfg.initial_belief, dtype=np.float64)
 
     @property
     def belief(self) -> np.ndarray:
@@ -232,7 +264,7 @@ class ContextEstimator:
 
     @belief.setter
     def belief(self, value) -> None:
-        """Replace b(s) (e.g. forced Irrecoverable); validated and normalised, InvalidInputError if malformed."""
+        """Replace b(s); validated and normalised, InvalidInputError if malformed."""
         b = _check_belief(value)
         self._belief = b / b.sum()
 
@@ -241,9 +273,40 @@ class ContextEstimator:
 
     def declare(self, context: Context) -> None:
         """b(s) = 1 on ``context`` and ``belief_floor`` on the others, normalised."""
-        b = np.full(NUM_CONTEXTS, self.model.cfg.belief_floor)
+        b = np.full(NUM_CONTEXTS, self.cfg.belief_floor)
         b[context] = 1.0
         self.belief = b / b.sum()
+
+    def predict(self, belief, action: Action | None, *, completed: bool) -> np.ndarray:
+        """b'(s') = sum_s M(s, s') b(s), eq. 22, with M of eq. 27 (:meth:`ContextTransitionModel.per_frame`).
+
+        Raises:
+            InvalidInputError: the belief is malformed (wrong shape, NaN/inf, negative, all zero).
+        """
+        b = _check_belief(belief)
+        b = b / b.sum()
+        out = b @ self.transitions.per_frame(action, completed=completed)
+        return out / out.sum()
+
+    def correct(self, belief, theta, *, target_distance: float | None = None, in_view: float | None = None) -> np.ndarray:
+        """b(s) = eta p(Theta | s) b'(s), eq. 23, then floored.
+
+        Entries below the floor are raised to it and the others rescaled so that the sum stays 1;
+        entries above the floor keep their ratios.
+
+        Raises:
+            InvalidInputError: a malformed belief or theta (see :meth:`ContextObservationModel.likelihood`).
+        """
+        b = _check_belief(belief)
+        b = b / b.sum()
+        lik = self.observations.likelihood(theta, target_distance=target_distance, in_view=in_view)
+        if lik.shape != (NUM_CONTEXTS,):
+            raise InvalidInputError(f"context features: expected one feature vector of 4, got shape {np.shape(theta)}")
+        post = lik * b
+        total = post.sum()
+        if not (np.isfinite(total) and total > 0.0):
+            raise InvalidInputError(f"context update: posterior vanished (likelihood {lik.tolist()}, belief {b.tolist()})")
+        return _apply_floor(post / total, self._floor)
 
     def step(self, theta, action: Action | None, completed: bool, target_distance: float | None = None,
              in_view: float | None = None) -> np.ndarray:
@@ -251,7 +314,6 @@ class ContextEstimator:
 
         On InvalidInputError the belief is left unchanged.
         """
-        predicted = self.model.predict(self._belief, action, completed=completed)
-        updated = self.model.update(predicted, theta, target_distance=target_distance, in_view=in_view)
-        self._belief = updated
-        return updated.copy()
+        predicted = self.predict(self._belief, action, completed=completed)
+        self._belief = self.correct(predicted, theta, target_distance=target_distance, in_view=in_view)
+        return self._belief.copy()

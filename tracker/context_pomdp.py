@@ -43,46 +43,50 @@ import numpy as np
 from .config import TrackerConfig
 from .despot import Despot, DespotOptions
 from .pomcp import Pomcp, PomcpOptions
+from .context import NUM_OBSERVATIONS, ContextObservationModel, ContextTransitionModel, decode_theta
 from .pomdp import ModelDefaults, categorical_from_uniform
 from .types import Action, Context, InvalidInputError, WorldMap
 
 __all__ = [
-    "NUM_OBSERVATIONS",
-    "encode_theta",
-    "decode_theta",
-    "depth_coefficient",
-    "ContextModel",
+    "ContextRewardModel",
+    "ContextPOMDP",
     "PlanningInput",
     "PlanDecision",
     "ContextPlanner",
 ]
 
-NUM_OBSERVATIONS = 16
-"""|Z|: the four binary features of Theta (eq. 31)."""
-
 _TRACK, _SEARCH, _ACTIVE_MOVE = int(Action.TRACK), int(Action.SEARCH), int(Action.ACTIVE_MOVE)
 _VISIBLE = int(Context.VISIBLE)
 
 
-def encode_theta(target: int, overlap: int, depth: int, human: int) -> int:
-    """Theta = (theta_Target, theta_OR, theta_Depth, theta_Human) -> 0..15 (bit i = feature i)."""
-    return int(bool(target)) | int(bool(overlap)) << 1 | int(bool(depth)) << 2 | int(bool(human)) << 3
+@dataclass(frozen=True)
+class ContextRewardModel:
+    """The reward of eq. 33-34: r = psi IG(a) + R if the context reached is Visible, psi IG(a) otherwise.
+
+    Attributes:
+        psi: the information gain's weight (``planner.psi``).
+        reward_visible: R (``planner.reward_visible``).
+        info_gain: (3,) IG(a) of the view each action leads to, indexed by Action (eq. 17).
+    """
+
+    psi: float
+    reward_visible: float
+    info_gain: np.ndarray
+
+    def reward(self, next_contexts: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """(B,) r(c', a) of each row."""
+        return self.psi * self.info_gain[actions] + np.where(next_contexts == _VISIBLE, self.reward_visible, 0.0)
+
+    def expected(self, transition: np.ndarray) -> np.ndarray:
+        """(3, 4) expected one-step reward r(c, a) = psi IG(a) + R T(c, a, Visible) under T[a, c, c']."""
+        return self.psi * self.info_gain[:, None] + self.reward_visible * transition[:, :, _VISIBLE]
 
 
-def decode_theta(observation: int | np.ndarray) -> np.ndarray:
-    """0..15 -> (..., 4) array of the feature bits (theta_Target, theta_OR, theta_Depth, theta_Human)."""
-    o = np.asarray(observation, dtype=np.int64)
-    return (o[..., None] >> np.arange(4)) & 1
-
-
-def depth_coefficient(d: np.ndarray | float, beta: float, d_max: float) -> np.ndarray:
-    """xi(d) = 1 / (1 + exp(beta (d - d_max))), eq. 32 (numerically stable)."""
-    z = beta * (np.asarray(d, dtype=np.float64) - d_max)
-    return np.exp(-np.logaddexp(0.0, z))
-
-
-class ContextModel(ModelDefaults):
+class ContextPOMDP(ModelDefaults):
     """The context POMDP for one decision (see the module docstring); implements POMDPModel.
+
+    Its transition and observation models are the filter's (:mod:`tracker.context`); its reward
+    model is :class:`ContextRewardModel`.
 
     Args:
         config: the tracker configuration (context, planner, sensor, executor sections).
@@ -103,18 +107,16 @@ class ContextModel(ModelDefaults):
         self.discount = pc.gamma
         self.grid_shape = tuple(int(v) for v in grid_shape)
         self.resolution = float(resolution)
-        self.psi, self.reward_visible = pc.psi, pc.reward_visible
-        self.beta, self.d_max = config.sensor.depth_slope, config.sensor.d_max
         self.track_cells = config.executor.track_distance / self.resolution
-        self.info_gain = np.asarray(info_gain, dtype=np.float64).reshape(3)
-        self.transition = np.array([cc.transition_track, cc.transition_search, cc.transition_active_move], dtype=np.float64)
+        self.transitions = ContextTransitionModel(cc)
+        self.observations = ContextObservationModel(cc, config.sensor)
+        self.rewards = ContextRewardModel(pc.psi, pc.reward_visible, np.asarray(info_gain, dtype=np.float64).reshape(3))
+        self.transition = self.transitions.matrices
         self._cum_transition = np.cumsum(self.transition, axis=2)
         self._cum_transition[:, :, -1] = 1.0
-        self.observation_table = np.array(cc.observation_table, dtype=np.float64)  # (feature, context)
         self.q_star_cell = None if q_star_cell is None else np.asarray(q_star_cell, np.int64).reshape(2)
         self.person_cells = np.zeros((0, 2), np.int64) if person_cells is None else np.asarray(person_cells, np.int64).reshape(-1, 2)
-        # expected immediate reward r(c, a) = psi IG(a) + R T(c, a, V)   (3, 4)
-        self._r_ca = self.psi * self.info_gain[:, None] + self.reward_visible * self.transition[:, :, Context.VISIBLE]
+        self._r_ca = self.rewards.expected(self.transition)  # r(c, a), (3, 4)
         self._mdp_value = self._context_mdp_value()
         # tail of truncated rollouts: one fixed action, its exact Markov-chain value per context
         eye = np.eye(4)
@@ -144,13 +146,10 @@ class ContextModel(ModelDefaults):
         return np.clip(new, 0, lim).astype(np.int64)
 
     def feature_probabilities(self, states: np.ndarray) -> np.ndarray:
-        """p(theta_i = 1 | s) for each row, (B, 4); theta_Target in Visible times xi(d) (eq. 32)."""
-        c = states[:, 0]
-        p = self.observation_table[:, c].T.copy()
+        """p(theta_i = 1 | s) for each row, (B, 4), from the shared observation model; d of eq. 32
+        is the robot-target cell distance in metres."""
         d = self.resolution * np.hypot(states[:, 1] - states[:, 3], states[:, 2] - states[:, 4])
-        xi = depth_coefficient(d, self.beta, self.d_max)
-        p[:, 0] = np.where(c == _VISIBLE, p[:, 0] * xi, p[:, 0])
-        return p
+        return self.observations.feature_probabilities(states[:, 0], distance=d)
 
     def step(self, states, random_numbers, action):
         """g(s, a, phi): context by T(c, a, .), robot cell by the action, Theta by p(Theta | s')."""
@@ -167,14 +166,12 @@ class ContextModel(ModelDefaults):
             obs |= bit.astype(np.int64) << i
             u = np.where(bit, u / p[:, i], (u - p[:, i]) / (1.0 - p[:, i]))
             u = np.clip(u, 0.0, np.nextafter(1.0, 0.0))
-        rew = self.psi * self.info_gain[a] + np.where(c2 == _VISIBLE, self.reward_visible, 0.0)
-        return nxt, rew, obs
+        return nxt, self.rewards.reward(c2, a), obs
 
     def observation_probability(self, observations, states, action):
         """p(Theta | s') = prod_i p(theta_i | s') (after eq. 31)."""
         bits = decode_theta(observations)
-        p = self.feature_probabilities(np.asarray(states, np.int64))
-        return np.prod(np.where(bits == 1, p, 1.0 - p), axis=1)
+        return self.observations.probability(bits, self.feature_probabilities(np.asarray(states, np.int64)))
 
     def sample_initial(self, n, rng):
         raise NotImplementedError("context POMDP: start states come from the agent's belief (ContextPlanner.start_states)")
@@ -294,11 +291,11 @@ class ContextPlanner:
         cells = np.floor((np.asarray(xy, np.float64)[:, :2] - origin) / res).astype(np.int64)
         return np.clip(cells, 0, np.array(shape) - 1)
 
-    def build_model(self, inp: PlanningInput) -> ContextModel:
+    def build_model(self, inp: PlanningInput) -> ContextPOMDP:
         _, res, shape = self.grid(inp.world)
         qs = None if inp.q_star is None else self.to_cells(inp.q_star[None, :2], inp.world)[0]
         people = self.to_cells(inp.people, inp.world) if len(inp.people) else None
-        return ContextModel(self.config, grid_shape=shape, resolution=res, info_gain=inp.info_gain,
+        return ContextPOMDP(self.config, grid_shape=shape, resolution=res, info_gain=inp.info_gain,
                             q_star_cell=qs, person_cells=people, tail_weights=inp.context_belief)
 
     def start_states(self, inp: PlanningInput, n: int) -> np.ndarray:
