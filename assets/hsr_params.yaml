@@ -36,7 +36,6 @@ activetrack:
     command:
       rate_hz: 20.0                                    # the base zeroes velocity after 0.5 s without cmd_vel
       hold_s: 0.4
-      odom_stale_s: 0.5
       zero_repeats: 3
       head_min_duration_s: 0.2
       head_epsilon: 0.005

@@ -44,6 +44,11 @@ def test_toml_round_trip(tmp_path):
         ({"context": {"transition_track": [[1, 0, 0, 0]] * 3}}, "config.context.transition_track"),
         ({"context": {"transition_search": [[0.5, 0, 0, 0]] * 4}}, "config.context.transition_search"),
         ({"limits": {"pan_min": 2.0}}, "config.limits.pan_min"),
+        ({"safety": {"cycle_stall_s": 0.0}}, "config.safety.cycle_stall_s"),
+        ({"safety": {"obstacle_stop_distance": -0.1}}, "config.safety.obstacle_stop_distance"),
+        ({"motion": {"target_height_range": [0.0, 1.0, 2.0]}}, "config.motion.target_height_range"),
+        ({"safety": {"scan_origin_xy": [0.17]}}, "config.safety.scan_origin_xy"),
+        ({"context": {"initial_belief": [0.5, 0.5]}}, "config.context.initial_belief"),
     ],
 )
 def test_bad_values_name_the_key(data, key):
@@ -62,3 +67,33 @@ def test_file_errors_name_the_file(tmp_path):
         TrackerConfig.load(p)
     with pytest.raises(ConfigError, match="no such config file"):
         TrackerConfig.load(tmp_path / "missing.toml")
+
+
+def test_safety_thresholds_live_in_the_safety_section():
+    c = TrackerConfig.from_dict({"safety": {"cycle_stall_s": 0.25, "input_stale_s": 0.75, "obstacle_stop_distance": 0.4}})
+    assert (c.safety.cycle_stall_s, c.safety.input_stale_s, c.safety.obstacle_stop_distance) == (0.25, 0.75, 0.4)
+    defaults = TrackerConfig().safety
+    assert (defaults.cycle_stall_s, defaults.input_stale_s, defaults.obstacle_stop_distance) == (0.3, 0.5, 0.3)
+    assert not {"cycle_stall_s", "input_stale_s", "obstacle_stop_distance"} & set(TrackerConfig().to_dict()["agent"])
+
+
+@pytest.mark.parametrize("name", ["cycle_stall_s", "input_stale_s", "obstacle_stop_distance"])
+def test_a_moved_key_names_its_new_place(tmp_path, name):
+    p = tmp_path / "old.toml"
+    p.write_text(f"[agent]\n{name} = 0.3\n")
+    with pytest.raises(ConfigError) as err:
+        TrackerConfig.load(p)
+    assert str(err.value) == f"{p}: config.agent.{name} moved to safety.{name}"
+    with pytest.raises(ConfigError, match=rf"^config\.agent\.{name} moved to safety\.{name}$"):
+        TrackerConfig().replace(**{f"agent__{name}": 0.3})
+
+
+def test_records_of_earlier_versions_are_migrated_while_files_are_refused():
+    old = TrackerConfig().to_dict()
+    old["agent"]["obstacle_stop_distance"] = 0.45  # where an earlier version kept it (a run log's record)
+    del old["safety"]["obstacle_stop_distance"]
+    with pytest.raises(ConfigError, match="config.agent.obstacle_stop_distance moved to safety.obstacle_stop_distance"):
+        TrackerConfig.from_dict(old)
+    migrated = TrackerConfig.from_dict(TrackerConfig.migrate(old))
+    assert migrated.safety.obstacle_stop_distance == 0.45
+    assert migrated.replace(safety__obstacle_stop_distance=0.3) == TrackerConfig()

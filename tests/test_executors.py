@@ -1,4 +1,5 @@
-"""Action executors: head aiming, base commands in the base frame, limits, status rules."""
+"""Action executors: head aiming, base commands in the base frame, status rules; their intended
+commands beyond the robot's limits are clipped by the safety layer alone."""
 
 from __future__ import annotations
 
@@ -17,7 +18,8 @@ from tracker.executors import (
 )
 from tracker.features import Features
 from tracker.kinematics import camera_pose, project, world_to_camera
-from tracker.types import Action, CameraIntrinsics, InvalidInputError, WorldMap
+from tracker.safety import SafetyLayer, clamp_command
+from tracker.types import Action, CameraIntrinsics, Command, InvalidInputError, WorldMap
 
 CFG = TrackerConfig()
 SEEN = Features(target=True)
@@ -33,6 +35,11 @@ def inp(t, q, estimate=(2.0, 0.0, 0.8), features=UNSEEN, q_star=None, people=Non
 def rot(theta, v):
     """Map-frame vector expressed in a base frame with heading theta (rotation by -theta), by hand."""
     return np.array([math.cos(theta) * v[0] + math.sin(theta) * v[1], -math.sin(theta) * v[0] + math.cos(theta) * v[1]])
+
+
+def clamped(cmd):
+    """``cmd`` through the one clamp, from rest with dt long enough that no acceleration limit binds."""
+    return clamp_command(cmd, Command(), 10.0, CFG.limits)
 
 
 def test_track_head_goal_centres_the_estimate_in_the_image():
@@ -53,11 +60,13 @@ def test_track_head_goal_centres_the_estimate_in_the_image():
 def test_track_turns_base_only_when_pan_cannot_reach_and_drives_to_working_distance():
     lim, ec = CFG.limits, CFG.executor
     q = np.array([0.0, 0.0, 0.0, 0.0, 0.0])
-    # bearing 2.0 rad lies in the HSR's unreachable pan wedge (1.75, 2*pi - 3.84 = 2.44)
+    # bearing 2.0 rad lies in the HSR's unreachable pan wedge (1.75, 2*pi - 3.84 = 2.44): the executor
+    # asks for the look-at angle itself and turns the base; the safety layer clips both
     est = 1.3 * np.array([math.cos(2.0), math.sin(2.0), 0.0]) + [0, 0, 0.6]
     cmd, _ = TrackExecutor(CFG).step(inp(0.0, q, est, SEEN))
-    assert cmd.pan == pytest.approx(lim.pan_max)
-    assert cmd.wz == pytest.approx(min(ec.yaw_gain * 2.0, lim.base_angular_velocity))
+    assert lim.pan_max < cmd.pan < 2 * math.pi + lim.pan_min
+    assert cmd.wz == pytest.approx(ec.yaw_gain * 2.0)
+    assert (clamped(cmd).pan, clamped(cmd).wz) == (lim.pan_max, lim.base_angular_velocity)
     # bearing 3.0 rad: reachable as pan 3.0 - 2 pi = -3.28 -> no base motion
     est = 1.3 * np.array([math.cos(3.0), math.sin(3.0), 0.0]) + [0, 0, 0.6]
     cmd, _ = TrackExecutor(CFG).step(inp(0.0, q, est, SEEN))
@@ -69,8 +78,10 @@ def test_track_turns_base_only_when_pan_cannot_reach_and_drives_to_working_dista
     cfg = TrackerConfig().replace(executor__base_gain=0.2)  # 0.2 * (2.0 - 1.3) = 0.14 m/s < 0.22
     cmd, _ = TrackExecutor(cfg).step(inp(0.0, q, est, SEEN))
     np.testing.assert_allclose([cmd.vx, cmd.vy], 0.14 * np.array([math.cos(0.5), math.sin(0.5)]), atol=1e-12)
-    cmd, _ = TrackExecutor(CFG).step(inp(0.0, q, est, SEEN))
-    assert math.hypot(cmd.vx, cmd.vy) == pytest.approx(lim.base_linear_velocity)
+    cmd, _ = TrackExecutor(CFG).step(inp(0.0, q, est, SEEN))  # gain 1.0: 0.7 m/s intended, 0.22 sent
+    np.testing.assert_allclose([cmd.vx, cmd.vy], 0.7 * np.array([math.cos(0.5), math.sin(0.5)]), atol=1e-12)
+    np.testing.assert_allclose([clamped(cmd).vx, clamped(cmd).vy],
+                               lim.base_linear_velocity * np.array([math.cos(0.5), math.sin(0.5)]), atol=1e-12)
     # within tolerance (1.3 + 0.4): no drive
     est = np.array([1.0 + 1.7 * math.cos(theta), 2.0 + 1.7 * math.sin(theta), 0.6])
     cmd, _ = TrackExecutor(CFG).step(inp(0.0, q, est, SEEN))
@@ -104,14 +115,16 @@ def test_active_move_base_command_points_at_goal_in_base_frame():
     np.testing.assert_allclose([cmd.vx, cmd.vy], ec.base_gain * rot(theta, [0.15, 0.1]), atol=1e-12)
     assert cmd.wz == pytest.approx(ec.yaw_gain * 0.1)
     assert status == "running" and ex.phase == "moving"
-    # far goal: direction kept, speed at the limit, yaw rate at the limit
+    # far goal: the executor's proportional command as it is; the safety layer keeps its direction
+    # with the speed at the limit, and the yaw rate at the limit
     q_star = np.array([4.0, -2.0, 0.0, 0.0, 0.0])
     cmd, _ = ActiveMoveExecutor(CFG).step(inp(0.0, q, q_star=q_star))
     d = rot(theta, [3.0, -3.0])
-    np.testing.assert_allclose([cmd.vx, cmd.vy], lim.base_linear_velocity * d / np.linalg.norm(d), atol=1e-12)
-    assert cmd.wz == pytest.approx(-lim.base_angular_velocity)
-    # head on the estimate while moving, clamped to the joint limits
-    assert lim.pan_min <= cmd.pan <= lim.pan_max and lim.tilt_min <= cmd.tilt <= lim.tilt_max
+    np.testing.assert_allclose([cmd.vx, cmd.vy], ec.base_gain * d, atol=1e-12)
+    assert cmd.wz == pytest.approx(-ec.yaw_gain * theta)
+    safe = clamped(cmd)
+    np.testing.assert_allclose([safe.vx, safe.vy], lim.base_linear_velocity * d / np.linalg.norm(d), atol=1e-12)
+    assert safe.wz == -lim.base_angular_velocity
 
 
 def test_active_move_statuses_on_a_scripted_sequence():
@@ -147,9 +160,9 @@ def test_search_without_person_turns_at_scan_rate_with_level_sweeping_head():
     assert (cmd.vx, cmd.vy, cmd.wz) == (0.0, 0.0, 0.3)
     assert cmd.tilt == 0.0 and cmd.pan == pytest.approx(1.2)
     assert status == "running"
-    # the default scan rate (0.6) exceeds the HSR's 0.5 rad/s: clamped
+    # a scan rate of 0.6 rad/s exceeds the HSR's 0.5 rad/s: asked for, and clipped by the safety layer
     cmd, _ = SearchExecutor(cfg.replace(executor__search_scan_rate=0.6)).step(inp(0.0, np.zeros(5)))
-    assert cmd.wz == pytest.approx(CFG.limits.base_angular_velocity)
+    assert cmd.wz == 0.6 and clamped(cmd).wz == CFG.limits.base_angular_velocity
 
 
 def test_search_first_looks_at_the_estimate_then_scans_tilted_down():
@@ -206,20 +219,48 @@ def test_search_statuses():
     assert ex.step(inp(5.1, np.zeros(5)))[1] == "failed"
 
 
-def test_commands_respect_limits_for_random_inputs():
+def test_commands_for_random_inputs_are_within_the_limits_after_the_clamp_and_untouched_when_inside():
     rng = np.random.default_rng(0)
     lim = CFG.limits
+    outside = 0
     for k in range(200):
         action = Action(k % 3)
         q = np.concatenate([rng.uniform(-4, 4, 2), rng.uniform(-np.pi, np.pi, 1), [0.0, 0.0]])
         est = np.concatenate([rng.uniform(-5, 5, 2), rng.uniform(0.0, 2.0, 1)])
         q_star = np.concatenate([rng.uniform(-4, 4, 2), rng.uniform(-4, 4, 3)])
         people = rng.uniform(-4, 4, (int(rng.integers(0, 3)), 3))
-        ex = make_executor(action, CFG)
-        cmd, _ = ex.step(inp(0.0, q, est, q_star=q_star, people=people))
-        assert math.hypot(cmd.vx, cmd.vy) <= lim.base_linear_velocity + 1e-12
-        assert abs(cmd.wz) <= lim.base_angular_velocity + 1e-12
-        assert lim.pan_min <= cmd.pan <= lim.pan_max and lim.tilt_min <= cmd.tilt <= lim.tilt_max
+        cmd, _ = make_executor(action, CFG).step(inp(0.0, q, est, q_star=q_star, people=people))
+        inside = (math.hypot(cmd.vx, cmd.vy) <= lim.base_linear_velocity and abs(cmd.wz) <= lim.base_angular_velocity
+                  and lim.pan_min <= cmd.pan <= lim.pan_max and lim.tilt_min <= cmd.tilt <= lim.tilt_max)
+        safe = clamped(cmd)
+        if inside:
+            assert safe == cmd  # a command within the limits passes bit for bit
+        else:
+            outside += 1
+        assert math.hypot(safe.vx, safe.vy) <= lim.base_linear_velocity and abs(safe.wz) <= lim.base_angular_velocity
+        assert lim.pan_min <= safe.pan <= lim.pan_max and lim.tilt_min <= safe.tilt <= lim.tilt_max
+    assert outside > 50  # the executors ask for more than the robot can do; only the clamp limits it
+
+
+def test_executor_intent_beyond_the_limits_is_clipped_by_the_safety_layer_alone():
+    lim = CFG.limits
+    # Target 3 m away at bearing 2.0 rad (in the pan wedge) and high up: Track wants to drive 1.7 m/s,
+    # turn 3 rad/s and look beyond pan_max and above tilt_max.
+    est = np.array([3.0 * math.cos(2.0), 3.0 * math.sin(2.0), 6.0])
+    ex, layer = TrackExecutor(CFG), SafetyLayer(CFG)
+    sent = []
+    for k in range(30):
+        cmd, _ = ex.step(inp(0.1 * k, np.zeros(5), est, SEEN))
+        assert math.hypot(cmd.vx, cmd.vy) > lim.base_linear_velocity and abs(cmd.wz) > lim.base_angular_velocity
+        assert cmd.pan > lim.pan_max and cmd.tilt > lim.tilt_max
+        sent.append(layer.filter(cmd, t=0.1 * k, q=np.zeros(5))[0])
+    # From rest at the acceleration limits, then at the velocity limits, direction kept; head at its limits.
+    assert math.hypot(sent[0].vx, sent[0].vy) == pytest.approx(lim.base_linear_acceleration * 0.1)
+    assert sent[0].wz == pytest.approx(lim.base_angular_acceleration * 0.1)
+    assert math.hypot(sent[-1].vx, sent[-1].vy) == pytest.approx(lim.base_linear_velocity)
+    assert math.atan2(sent[-1].vy, sent[-1].vx) == pytest.approx(2.0)
+    assert sent[-1].wz == lim.base_angular_velocity
+    assert all((c.pan, c.tilt) == (lim.pan_max, lim.tilt_max) for c in sent)
 
 
 def test_bad_executor_input_raises_clearly():

@@ -5,6 +5,9 @@ extractor, the agent's operator-input handlers and ``TrackerAgent.step`` with Na
 empty / wrong-shape frames. "Refused" means the module's documented error type (ConfigError,
 SimulationFileError, DecodeError / InvalidInputError) with a non-empty message; anything else
 raised is a failure. After any sequence of bad inputs the agent's belief holds no NaN.
+
+Every failure hypothesis has found is kept as an explicit ``@example`` on its test, so that CI,
+which draws the same examples in every run (the ``ci`` profile of ``conftest.py``), checks it too.
 """
 
 from __future__ import annotations
@@ -12,13 +15,16 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
+import warnings
+from pathlib import Path
 from types import SimpleNamespace as NS
 
 import numpy as np
 import tomli_w
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
+import tracker
 from tracker.config import ConfigError, TrackerConfig
 from tracker.features import FeatureExtractor
 from tracker.types import CameraIntrinsics, Command, Detection, Frame, InvalidInputError, RobotConfiguration
@@ -48,6 +54,24 @@ NASTY = st.one_of(
 
 def _clear(err: BaseException) -> None:
     assert str(err).strip(), f"{type(err).__name__} without a message"
+
+
+def _built_or_refused(cls):
+    """``cls`` as a constructor that returns None where the type refuses its values with a clear
+    InvalidInputError (the tracker's input types check themselves); anything else raised fails."""
+
+    def build(*args, **kwargs):
+        try:
+            return cls(*args, **kwargs)
+        except InvalidInputError as err:
+            _clear(err)
+            return None
+
+    return build
+
+
+def _accepted(items) -> tuple:
+    return tuple(x for x in items if x is not None)
 
 
 # ----------------------------------------------------------------- nested-dict mutation
@@ -320,12 +344,34 @@ def test_scan_decoder_accepts_or_refuses(header, a0, da, rmin, rmax, ranges):
         assert not np.any(np.isnan(r))  # bad returns are inf ("no return"), never NaN
 
 
+# ------------------------------------------------------------------------- planning grid
+FINITE = st.floats(allow_nan=False, allow_infinity=False)
+
+
+@FAST
+@given(x=FINITE, y=FINITE)
+@example(x=1e20, y=2.0)  # beyond int64 in cells: the cast gave INT64_MIN, the opposite edge (and a warning)
+@example(x=1.7976931348623157e308, y=-1.7976931348623157e308)  # overflows when divided by the resolution
+def test_planning_cell_of_any_finite_position_is_in_the_grid_and_nearest_it(x, y):
+    from tracker.context_pomdp import ContextPlanner
+    from tracker.types import WorldMap
+
+    planner, world = ContextPlanner(TrackerConfig(), np.random.default_rng(0)), WorldMap()
+    origin, res, shape = planner.grid(world)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        cell = planner.to_cells(np.array([[x, y]]), world)[0]
+    for v, o, n, c in zip((x, y), origin, shape, cell):
+        inside = o <= v < o + n * res
+        assert c == (min(math.floor((v - o) / res), n - 1) if inside else 0 if v < o else n - 1)
+
+
 # --------------------------------------------------------------------- feature extractor
 INTR = CameraIntrinsics.from_fov(32, 24)
 LABELS = st.one_of(st.sampled_from(["target", "person", "object"]), st.text(max_size=6), NASTY_SCALARS)
 BBOX = st.one_of(st.tuples(*[st.one_of(st.floats(-10, 40), NASTY_FLOATS)] * 4), NASTY)
 POINT = st.one_of(st.none(), st.tuples(*[st.one_of(st.floats(-5, 5), NASTY_FLOATS)] * 3), NASTY)
-DETECTION = st.builds(Detection, label=LABELS, bbox=BBOX, score=st.one_of(st.floats(0, 1), NASTY_SCALARS), point=POINT)
+DETECTION = st.builds(_built_or_refused(Detection), label=LABELS, bbox=BBOX, score=st.one_of(st.floats(0, 1), NASTY_SCALARS), point=POINT)
 
 
 def _depth(arrays_only: bool = False):
@@ -349,16 +395,16 @@ def _depth(arrays_only: bool = False):
 def _q():
     return st.one_of(
         st.builds(RobotConfiguration, *[st.floats(-3, 3)] * 5),
-        st.builds(RobotConfiguration, *[st.one_of(st.floats(-3, 3), NASTY_FLOATS)] * 5),
+        st.builds(_built_or_refused(RobotConfiguration), *[st.one_of(st.floats(-3, 3), NASTY_FLOATS)] * 5),
     )
 
 
 FRAME = st.builds(
-    Frame,
+    _built_or_refused(Frame),
     t=st.one_of(st.floats(0, 100), NASTY_FLOATS),
     q=_q(),
     intrinsics=st.just(INTR),
-    detections=st.lists(DETECTION, max_size=4).map(tuple),
+    detections=st.lists(DETECTION, max_size=4).map(_accepted),
     depth=_depth(),
 )
 
@@ -367,7 +413,7 @@ FRAME = st.builds(
 @given(frames=st.lists(FRAME, min_size=1, max_size=4))
 def test_feature_extractor_never_raises_and_theta_is_binary(frames):
     fx = FeatureExtractor(TrackerConfig().context, TrackerConfig().head)
-    for frame in frames:
+    for frame in _accepted(frames):
         feats = fx.extract(frame)
         theta = feats.as_array()
         assert theta.shape == (4,) and set(np.unique(theta)) <= {0.0, 1.0}
@@ -380,7 +426,9 @@ def test_feature_extractor_never_raises_and_theta_is_binary(frames):
 
 # ------------------------------------------------------------------------------- the agent
 AGENT_CFG = TrackerConfig().replace(particles__num_particles=300, particles__ess_threshold=150.0,
-                                    planner__time_budget_s=0.02, view_selection__num_candidates=64)
+                                    planner__time_budget_s=0.02, planner__max_trials=5,
+                                    view_selection__num_candidates=64)
+"""A small agent; a fixed trial count per decision, so that an example replays the same run."""
 _SIM_FRAMES: list = []
 
 
@@ -432,21 +480,36 @@ def _scan():
     )
 
 
-def _bad_frame(draw, base: Frame) -> Frame:
-    """A frame derived from a real one with some fields replaced by nasty values."""
-    kw = {}
-    if draw(st.booleans()):
-        kw["t"] = draw(st.one_of(NASTY_FLOATS, st.floats(-1e6, 1e6), st.just(base.t)))
-    if draw(st.booleans()):
-        kw["q"] = draw(_q())
-    if draw(st.booleans()):
-        kw["detections"] = tuple(draw(st.lists(DETECTION, max_size=5)))
-    if draw(st.booleans()):
-        kw["depth"] = draw(st.one_of(_depth(arrays_only=True), st.just(np.full((120, 160), math.nan, np.float32)),
-                                     st.just(np.full((120, 160), 1e30, np.float32)), st.just(np.zeros((120, 160), np.float32))))
-    if draw(st.booleans()):
-        kw["scan"] = draw(_scan())
-    return Frame(**{**base.__dict__, **kw})
+FRAME_EDIT = st.fixed_dictionaries({}, optional={
+    "t": st.one_of(NASTY_FLOATS, st.floats(-1e6, 1e6)),
+    "q": _q(),
+    "detections": st.lists(DETECTION, max_size=5).map(_accepted),
+    "depth": st.one_of(_depth(arrays_only=True), st.just(np.full((120, 160), math.nan, np.float32)),
+                       st.just(np.full((120, 160), 1e30, np.float32)), st.just(np.zeros((120, 160), np.float32))),
+    "scan": _scan(),
+})
+"""The fields of a real frame to replace by nasty values (each one or not)."""
+
+
+def _bad_frame(edit: dict, base: Frame) -> Frame | None:
+    """``base`` with the fields of ``edit`` replaced; None where the frame refuses them at construction."""
+    return _built_or_refused(Frame)(**{**base.__dict__, **edit})
+
+
+FAR_AWAY = RobotConfiguration(1e20, 2.0, 0.3, 0.0, 0.0)
+"""A finite robot position whose planning cell, before it was clipped, was an invalid int64 cast."""
+
+TRACKER_DIR = str(Path(tracker.__file__).parent)
+
+
+def _tracker_warnings(caught: list[warnings.WarningMessage]) -> list[str]:
+    """The runtime warnings (invalid value, overflow) raised in the tracker's own code.
+
+    Recorded rather than raised: the agent turns a planner's exception into a fallback, which would
+    hide the warning.
+    """
+    return [f"{w.filename}:{w.lineno}: {w.message}" for w in caught
+            if issubclass(w.category, RuntimeWarning) and w.filename.startswith(TRACKER_DIR)]
 
 
 AGENT_SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow],
@@ -454,23 +517,28 @@ AGENT_SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=
 
 
 @AGENT_SETTINGS
-@given(data=st.data())
-def test_agent_step_accepts_or_refuses_bad_frames_and_keeps_a_sane_belief(data):
+@given(edits=st.lists(FRAME_EDIT, min_size=1, max_size=3))
+# The target unseen from a far-away robot until the context changes and the planner decides there.
+@example(edits=[{"t": 0.1 * k, "q": FAR_AWAY, "detections": ()} for k in range(2, 24)])
+def test_agent_step_accepts_or_refuses_bad_frames_and_keeps_a_sane_belief(edits):
     agent, frames = _new_agent()
     t_last = frames[1].t
-    for i in range(data.draw(st.integers(1, 3))):
-        base = frames[2 + i]
-        bad = _bad_frame(data.draw, base)
-        try:
-            snap = agent.step(bad)
-        except InvalidInputError as err:
-            _clear(err)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeWarning)
+        for i, edit in enumerate(edits):
+            bad = _bad_frame(edit, frames[2 + i % 4])
             snap = None
+            if bad is not None:  # None: the frame refused its values at construction
+                try:
+                    snap = agent.step(bad)
+                except InvalidInputError as err:
+                    _clear(err)
+            _assert_sane(agent, snap)
+        # A good frame afterwards is processed normally.
+        good = Frame(**{**frames[5].__dict__, "t": max(frames[5].t, t_last + 10.0)})
+        snap = agent.step(good)
         _assert_sane(agent, snap)
-    # A good frame afterwards is processed normally.
-    good = Frame(**{**frames[5].__dict__, "t": max(frames[5].t, t_last + 10.0)})
-    snap = agent.step(good)
-    _assert_sane(agent, snap)
+    assert not _tracker_warnings(caught)
 
 
 OCC_CENTER = st.one_of(st.tuples(st.floats(-6, 6), st.floats(-6, 6), st.floats(-1, 3)),
@@ -486,7 +554,7 @@ OCCLUDER = st.one_of(
 )
 NASTY_COMMAND = st.one_of(
     st.none(),
-    st.builds(Command, *[st.one_of(st.floats(-2, 2), NASTY_SCALARS)] * 3,
+    st.builds(_built_or_refused(Command), *[st.one_of(st.floats(-2, 2), NASTY_SCALARS)] * 3,
               st.one_of(st.none(), st.floats(-5, 5), NASTY_FLOATS), st.one_of(st.none(), st.floats(-5, 5), NASTY_FLOATS)),
 )
 OPERATOR_CALL = st.one_of(
@@ -503,6 +571,11 @@ OPERATOR_CALL = st.one_of(
 
 @AGENT_SETTINGS
 @given(calls=st.lists(OPERATOR_CALL, min_size=1, max_size=6))
+# Teleop head goals far beyond the pan range: the safety layer once wrapped them past the limits
+# (2.97e16 to -4.0, 1.95e279 to -2.5e263); they are clipped to pan_max.
+@example(calls=[("set_command_override", Command(pan=2.97e16))])
+@example(calls=[("set_command_override", Command(wz=-0.0708117417211871, pan=1.9536976594381768e279,
+                                                 tilt=-3.1036497814890924e16))])
 def test_operator_inputs_accept_or_refuse_and_the_agent_goes_on(calls):
     from tracker.types import SphereOccluder
 

@@ -1,4 +1,4 @@
-"""ROS message decoding without rclpy, ROS parameters, and command clamping / base control."""
+"""ROS message decoding without rclpy, and the ROS parameters."""
 
 from __future__ import annotations
 
@@ -9,7 +9,6 @@ from types import SimpleNamespace as NS
 import numpy as np
 import pytest
 
-from hsr_bridge.base_controller import BaseController, clamp_command
 from hsr_bridge.ros.decoding import (
     DecodeError,
     camera_info_k,
@@ -23,11 +22,8 @@ from hsr_bridge.ros.decoding import (
     quaternion_from_yaw,
     stamp_to_seconds,
 )
-from hsr_bridge.ros.params import ParamsError, load_params, params_from_dict
+from hsr_bridge.ros.params import ParamsError, RosParams, load_params, params_from_dict
 from tracker.assets import asset_path
-from tracker.config import ExecutorConfig, RobotLimits
-from tracker.kinematics import wrap_angle
-from tracker.types import Command
 
 
 def header(t: float = 12.5) -> NS:
@@ -206,16 +202,20 @@ def test_stamp_to_seconds():
 
 def test_shipped_hsr_parameter_file_has_hsr_defaults():
     p = load_params(asset_path("hsr_params.yaml"))
+    assert p == RosParams()  # the file spells out the defaults
     assert p.topics.cmd_vel == "/omni_base_controller/cmd_vel"
     assert p.topics.depth == "/head_rgbd_sensor/depth_registered/image_rect_raw"
     assert p.qos.cmd_vel_reliability == "best_effort"
-    assert p.command.rate_hz >= 10.0
-    assert p.detector.kind == "aruco"
+    assert (p.command.rate_hz, p.command.hold_s, p.sync.image_slop_s) == (20.0, 0.4, 0.05)
+    assert p.world_bounds == (-10.0, 10.0, -10.0, 10.0) and p.map_from_odom == (0.0, 0.0, 0.0)
+    assert p.detector.kind == "aruco" and p.detector.aruco.person_ids == () and p.detector.onnx.input_size == 640
 
 
 def test_fake_hsr_parameter_file_uses_color_detector_and_ground_truth():
     p = load_params(asset_path("fake_hsr_params.yaml"))
-    assert p.detector.kind == "color" and p.topics.ground_truth
+    assert p.detector.kind == "color" and p.topics.ground_truth == "/activetrack/fake_hsr/ground_truth"
+    # everything else keeps the HSR defaults
+    assert p.topics.cmd_vel == RosParams().topics.cmd_vel and p.command == RosParams().command
 
 
 def test_params_dotted_overrides_and_unknown_keys(tmp_path):
@@ -227,64 +227,3 @@ def test_params_dotted_overrides_and_unknown_keys(tmp_path):
         params_from_dict({"topics": {"odom_topic": "/x"}})
     with pytest.raises(ParamsError, match="qos.cmd_vel_reliability"):
         params_from_dict({"qos": {"cmd_vel_reliability": "sometimes"}})
-
-
-# -- commands are clamped to limits -------------------------------------------------------------
-
-LIMITS = RobotLimits()
-
-
-def test_clamp_scales_planar_speed_keeping_direction_and_clips_yaw_rate():
-    c = clamp_command(Command(vx=0.6, vy=0.8, wz=-3.0), LIMITS)
-    assert math.hypot(c.vx, c.vy) == pytest.approx(LIMITS.base_linear_velocity)
-    assert c.vy / c.vx == pytest.approx(0.8 / 0.6)
-    assert c.wz == -LIMITS.base_angular_velocity
-
-
-def test_clamp_limits_acceleration_and_head_range_and_nan():
-    c = clamp_command(Command(vx=0.2), LIMITS, previous=Command(), dt=0.1)
-    assert c.vx == pytest.approx(LIMITS.base_linear_acceleration * 0.1)
-    h = clamp_command(Command(pan=-5.0, tilt=1.0), LIMITS)
-    assert (h.pan, h.tilt) == (LIMITS.pan_min, LIMITS.tilt_max)
-    n = clamp_command(Command(vx=float("nan"), wz=0.3, pan=float("nan"), tilt=0.1), LIMITS)
-    assert (n.vx, n.vy, n.wz, n.pan, n.tilt) == (0.0, 0.0, 0.0, None, 0.1)
-
-
-def test_base_controller_drives_in_the_base_frame():
-    bc = BaseController(LIMITS, ExecutorConfig(), stale_s=0.5)
-    bc.set_goal(0.0, 1.0)
-    c = bc.step((0.0, 0.0, math.pi / 2), now=0.0, odom_t=0.0)  # facing +y: the goal is straight ahead
-    assert c.vx > 0 and abs(c.vy) < 1e-9
-
-
-def test_base_controller_stops_on_stale_odometry():
-    bc = BaseController(LIMITS, ExecutorConfig(), stale_s=0.5)
-    bc.set_goal(2.0, 0.0)
-    assert bc.step((0.0, 0.0, 0.0), now=10.0, odom_t=9.9).vx > 0
-    c = bc.step((0.0, 0.0, 0.0), now=10.7, odom_t=10.0)
-    assert c.is_base_zero and bc.status == "stale"
-
-
-def test_base_controller_reaches_goal_within_limits_in_closed_loop():
-    ex = ExecutorConfig()
-    bc = BaseController(LIMITS, ex, stale_s=0.5)
-    goal = (1.0, -0.6, 1.2)
-    bc.set_goal(*goal)
-    x, y, th, dt = 0.0, 0.0, 0.0, 0.05
-    speeds = []
-    for k in range(600):
-        now = k * dt
-        c = bc.step((x, y, th), now=now, odom_t=now)
-        speeds.append((math.hypot(c.vx, c.vy), abs(c.wz)))
-        x += (math.cos(th) * c.vx - math.sin(th) * c.vy) * dt
-        y += (math.sin(th) * c.vx + math.cos(th) * c.vy) * dt
-        th += c.wz * dt
-        if bc.status == "reached":
-            break
-    assert bc.status == "reached"
-    assert math.hypot(x - goal[0], y - goal[1]) <= ex.goal_tolerance + 1e-9
-    assert abs(float(wrap_angle(th - goal[2]))) <= ex.yaw_tolerance + 1e-9
-    v, w = np.array(speeds).T
-    assert v.max() <= LIMITS.base_linear_velocity + 1e-12 and w.max() <= LIMITS.base_angular_velocity + 1e-12
-    # it took at least as long as covering the distance (less the tolerance) at top speed
-    assert (k + 1) * dt >= (math.hypot(*goal[:2]) - ex.goal_tolerance) / LIMITS.base_linear_velocity - 1e-9

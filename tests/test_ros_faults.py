@@ -136,6 +136,7 @@ def test_agent_stops_reconnects_and_resumes_when_the_fake_hsr_is_killed_and_rest
     with the target in view, and the agent must track it again. Ctrl+C ends the agent."""
     from hsr_bridge.ros.params import load_params
     from hsr_bridge.runlog import read_run
+    from tracker.config import TrackerConfig
 
     params = load_params(PARAMS)
     log = tmp_path / "run.mcap"
@@ -207,7 +208,7 @@ def test_agent_stops_reconnects_and_resumes_when_the_fake_hsr_is_killed_and_rest
     since_kill = listener.between(kill_wall, restart_wall)
     assert since_kill and since_kill[-1][1:] == (0.0, 0.0, 0.0), since_kill
     first_zero = next(tw[0] for tw in since_kill if tw[1:] == (0.0, 0.0, 0.0))
-    assert first_zero - kill_wall <= params.command.odom_stale_s + 0.3, first_zero - kill_wall
+    assert first_zero - kill_wall <= TrackerConfig().safety.input_stale_s + 0.3, first_zero - kill_wall
     quiet = listener.between(kill_wall + 1.0, restart_wall)
     assert all(tw[1:] == (0.0, 0.0, 0.0) for tw in quiet), quiet
     # frame time (the fake's stamps) has a hole at least as long as the absence, and never runs back

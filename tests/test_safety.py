@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from tracker.config import RobotLimits, TrackerConfig
-from tracker.safety import SafetyLayer, SafetyOptions, Watchdog, clamp_command, refuse_obstacle_motion
+from tracker.config import RobotLimits, SafetyConfig, TrackerConfig
+from tracker.safety import SafetyLayer, Watchdog, clamp_command, is_limit_note, refuse_obstacle_motion
 from tracker.types import Command, InvalidInputError
 
 LIMITS = RobotLimits()  # pan [-3.84, 1.75], tilt [-1.57, 0.52], 0.22 m/s, 0.5 rad/s, 0.5 m/s^2, 1.0 rad/s^2
@@ -20,37 +20,54 @@ Q0 = np.zeros(5)
 # ------------------------------------------------------------------------ clamp_command
 def test_velocity_and_joint_limits_hand_computed():
     # dt large enough that the acceleration limit does not bind.
-    out = clamp_command(Command(vx=0.3, vy=0.4, wz=-0.9, pan=0.5, tilt=-2.0), Q0, Command(vx=0.1), 10.0, LIMITS)
+    out = clamp_command(Command(vx=0.3, vy=0.4, wz=-0.9, pan=0.5, tilt=-2.0), Command(vx=0.1), 10.0, LIMITS)
     # |(0.3, 0.4)| = 0.5 -> scaled by 0.22 / 0.5, direction kept.
     assert out.vx == pytest.approx(0.132) and out.vy == pytest.approx(0.176)
+    # One scaling by 0.22 / 0.5 rounds this speed to 0.22000000000000003: the limit holds exactly.
+    assert math.hypot(out.vx, out.vy) <= LIMITS.base_linear_velocity
     assert out.wz == pytest.approx(-0.5)
-    assert out.pan == pytest.approx(0.5)  # inside the limits: untouched
+    assert out.pan == 0.5  # inside the limits: untouched
     assert out.tilt == pytest.approx(-1.57)
 
 
-def test_pan_goal_uses_equivalent_angle_inside_limits():
-    # 2.5 rad is above pan_max 1.75 but 2.5 - 2 pi = -3.783 is reachable.
-    out = clamp_command(Command(pan=2.5), Q0, Command(), 0.1, LIMITS)
-    assert out.pan == pytest.approx(2.5 - 2 * math.pi)
-    # 2.0 rad: its equivalent -4.283 is below pan_min; nearest limit in angle is 1.75 (0.25 rad away,
-    # versus |2.0 - (-3.84) - 2 pi| = 0.443 rad to pan_min).
-    out = clamp_command(Command(pan=2.0), Q0, Command(), 0.1, LIMITS)
-    assert out.pan == pytest.approx(1.75)
-    # -3.0 + 2 pi = 3.28 is out, -3.0 is in: kept.
-    assert clamp_command(Command(pan=-3.0), Q0, Command(), 0.1, LIMITS).pan == pytest.approx(-3.0)
+@pytest.mark.parametrize("pan, clipped", [
+    (2.5, 1.75),  # 2.5 - 2 pi = -3.78 lies inside the range, but a goal is never wrapped
+    (2.0, 1.75),
+    (-5.0, -3.84),
+    (2.97e16, 1.75),  # an operator override that the old wrap left at -4.0 (fuzz test)
+    (1.9536976594381768e279, 1.75),  # ... and at -2.5e263
+    (-1e300, -3.84),
+])
+def test_pan_goal_outside_the_range_is_clipped_never_wrapped(pan, clipped):
+    reasons: list[str] = []
+    out = clamp_command(Command(pan=pan), Command(), 0.1, LIMITS, reasons=reasons)
+    assert out.pan == clipped
+    assert len(reasons) == 1 and "pan goal" in reasons[0] and is_limit_note(reasons[0])
+
+
+def test_goals_inside_the_range_pass_bit_for_bit():
+    for pan in (-3.84, -3.0, -1e-300, 0.0, 1.2345678901234567, 1.75):
+        for tilt in (-1.57, -0.3, 0.52):
+            reasons: list[str] = []
+            out = clamp_command(Command(pan=pan, tilt=tilt), Command(), 0.1, LIMITS, reasons=reasons)
+            assert (out.pan, out.tilt, reasons) == (pan, tilt, [])
 
 
 def test_non_finite_values_become_zero_with_a_reason():
     reasons: list[str] = []
-    out = clamp_command(Command(vx=math.nan, vy=0.1, wz=0.2, pan=math.inf, tilt=0.1), Q0, Command(), 0.1, LIMITS, reasons=reasons)
+    out = clamp_command(Command(vx=math.nan, vy=0.1, wz=0.2, pan=math.inf, tilt=0.1), Command(), 0.1, LIMITS, reasons=reasons)
     assert (out.vx, out.vy, out.wz) == (0.0, 0.0, 0.0)
     assert out.pan is None and out.tilt == pytest.approx(0.1)
     assert any("non-finite base velocity" in r for r in reasons)
     assert any("non-finite pan" in r for r in reasons)
     with pytest.raises(InvalidInputError, match="dt"):
-        clamp_command(Command(), Q0, Command(), -1.0, LIMITS)
-    with pytest.raises(InvalidInputError, match="q must have 5"):
-        clamp_command(Command(), np.zeros(3), Command(), 0.1, LIMITS)
+        clamp_command(Command(), Command(), -1.0, LIMITS)
+
+
+def test_layer_stops_a_command_computed_from_a_malformed_configuration():
+    out, reasons = SafetyLayer(TrackerConfig()).filter(Command(vx=0.1, pan=0.2), t=0.0, q=np.zeros(3))
+    assert out == Command()  # refused whole: no twist, no head goal
+    assert any("q must have 5 values" in r and "stopping the base" in r for r in reasons)
 
 
 def test_acceleration_limit_over_successive_commands():
@@ -93,7 +110,7 @@ def _unit(a):
 
 
 def test_obstacle_refusal_zeroes_exactly_the_component_towards_it():
-    stop_d = TrackerConfig().agent.obstacle_stop_distance  # 0.3 m
+    stop_d = TrackerConfig().safety.obstacle_stop_distance  # 0.3 m
     # Obstacle straight ahead at 0.2 m: forward part removed, sideways kept.
     v = refuse_obstacle_motion((0.1, 0.08), np.array([0.0]), np.array([0.2]), stop_d)
     assert v == pytest.approx([0.0, 0.08])
@@ -154,12 +171,12 @@ class FakeClock:
 
 
 def _cfg(stall=0.3, stale=0.5):
-    return TrackerConfig().replace(agent__cycle_stall_s=stall, agent__input_stale_s=stale)
+    return TrackerConfig().replace(safety__cycle_stall_s=stall, safety__input_stale_s=stale)
 
 
 def test_watchdog_conditions_with_a_fake_clock():
     clock, sent = FakeClock(), []
-    opts = SafetyOptions(watchdog_period_s=3600.0, watchdog_repeat_s=0.1)  # the thread never checks
+    opts = SafetyConfig(watchdog_period_s=3600.0, watchdog_repeat_s=0.1)  # the thread never checks
     with Watchdog(_cfg(), lambda: sent.append(clock.now), options=opts, clock=clock) as wd:
         clock.now = 0.29
         assert wd.check() is None and not sent
@@ -292,6 +309,6 @@ def test_obstacle_refusal_moves_returns_from_the_laser_origin_to_the_base_centre
     expect = v - (v @ u) * u
     got = refuse_obstacle_motion(v, np.array([math.pi / 2]), np.array([0.1]), 0.3, origin_xy=o)
     assert got == pytest.approx(expect)
-    layer = SafetyLayer(TrackerConfig(), options=SafetyOptions(scan_origin_xy=o))
+    layer = SafetyLayer(TrackerConfig(), options=SafetyConfig(scan_origin_xy=o))
     out, _ = layer.filter(Command(vx=0.04), t=0.0, q=Q0, scan=(np.array([0.0]), np.array([0.1])))
     assert out.is_base_zero

@@ -24,12 +24,13 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Callable
 
 import numpy as np
 
 from .config import TrackerConfig
-from .context import ContextBelief, ContextEstimator
-from .decision import DecisionInput, Method, make_policy, motion_belief
+from .context import ContextBelief, ContextEstimator, OracleContext
+from .decision import DecisionInput, Method, method_spec, motion_belief
 from .executors import Executor, ExecutorInput, make_executor
 from .features import DetectionGate, FeatureExtractor, Features, OcclusionEvidence, Sightings
 from .information import in_view_share
@@ -41,7 +42,7 @@ from .particles import ParticleFilter
 from .people import TakerTracker, person_occluders
 from .safety import SafetyLayer, is_limit_note
 from .snapshot import ActionStatus, Override, Snapshot
-from .types import Action, Command, Context, Frame, InvalidInputError, Occluder, WorldMap
+from .types import Action, Command, Context, Frame, Occluder, WorldMap
 from .view_selection import ViewPlanner
 
 __all__ = ["TrackerAgent", "OperatorEvent", "Method"]
@@ -56,6 +57,11 @@ class TrackerAgent:
         rng: random generator; or give ``seed``.
         method: decision method, a name in :data:`tracker.decision.POLICIES`; defaults to
             ``config.planner.method``.
+        context_truth: the true context of the frame being processed, for a method whose context
+            belief is the oracle's (``oracle-context``, the evaluation's; the simulator knows it).
+
+    Raises:
+        ValueError: an unknown method, or an oracle method without ``context_truth``.
     """
 
     def __init__(
@@ -66,16 +72,21 @@ class TrackerAgent:
         rng: np.random.Generator | None = None,
         seed: int | None = None,
         method: Method | None = None,
+        context_truth: Callable[[], Context] | None = None,
     ) -> None:
         self.config = config
         self.world = world
         self.method: Method = method or config.planner.method
+        spec = method_spec(self.method)
+        if spec.context == "oracle" and context_truth is None:
+            raise ValueError(f"decision method {self.method!r} reads the true context: give context_truth (evaluation only)")
+        self._context_truth = context_truth if spec.context == "oracle" else None
         self._rng = rng if rng is not None else np.random.default_rng(seed)
         self.operator = OperatorInputs(config.agent, world)
         self.safety = SafetyLayer(config)
         # The planner draws from a stream of its own, spawned from the seed: how many trials
         # it runs (a wall-clock budget) never shifts the filter's or the view selection's draws.
-        self.policy = make_policy(self.method, config, self._rng.spawn(1)[0])
+        self.policy = spec.make_policy(config, self._rng.spawn(1)[0])
         self._reset_state()
 
     def _reset_state(self) -> None:
@@ -86,7 +97,9 @@ class TrackerAgent:
         self.taker = TakerTracker(cfg.agent)
         self.evidence = OcclusionEvidence(cfg)
         self.velocity = VelocityEstimate(cfg.motion, cfg.agent.velocity_smoothing)
-        self.context: ContextBelief = ContextEstimator(cfg.context, cfg.sensor)
+        self.context: ContextBelief = (
+            ContextEstimator(cfg.context, cfg.sensor) if self._context_truth is None else OracleContext(self._context_truth)
+        )
         self.views = ViewPlanner(cfg, self.world, self._rng)
         self.filter: ParticleFilter | None = None
         self._last_t: float | None = None
@@ -162,11 +175,7 @@ class TrackerAgent:
         if "override" in self.operator.begin_cycle():
             self._action = None  # replan (or apply the forced action) now
         cfg = self.config
-        q = frame.q.as_array()
-        if not np.all(np.isfinite(q)):
-            raise InvalidInputError(f"frame at t={frame.t}: robot configuration is not finite: {q.tolist()}")
-        if not math.isfinite(frame.t):
-            raise InvalidInputError(f"frame time is not finite: {frame.t!r}")
+        q = frame.q.as_array()  # finite: a Frame checks its values when it is built
         dt = 0.0 if self._last_t is None else float(np.clip(frame.t - self._last_t, 0.0, cfg.agent.max_cycle_dt))
         self._last_t = frame.t
         self.operator.note_robot(frame.t, q)
@@ -300,16 +309,23 @@ class TrackerAgent:
                     planner_failed = True
                 inp = ExecutorInput(t=frame.t, q=q, features=features, estimate=estimate, q_star=self.views.q_star,
                                     people=taker, world=self.world)
-                if action != self._action or completed or self._executor is None:
+                if action is None:  # the policy holds still (and is asked again next cycle)
+                    if self._executor is not None:
+                        events.append("holding still")
+                    self._executor = None
+                elif action != self._action or completed or self._executor is None:
                     self._executor = make_executor(action, cfg)
                     self._executor.start(frame.t, inp)
                     events.append(f"action {action.name}")
                 self._action = action
-            try:
-                command, self._status = self._executor.step(inp)
-            except Exception as err:
-                events.append(f"executor error ({type(err).__name__}: {err}); stopping the base")
-                command, self._status = Command.stop(), "failed"
+            if self._executor is None:
+                command, self._status = Command.stop(), "idle"
+            else:
+                try:
+                    command, self._status = self._executor.step(inp)
+                except Exception as err:
+                    events.append(f"executor error ({type(err).__name__}: {err}); stopping the base")
+                    command, self._status = Command.stop(), "failed"
             if planner_failed:
                 command = Command(pan=command.pan, tilt=command.tilt)  # the head may keep tracking
         if not self.policy.moves_base:
@@ -322,8 +338,8 @@ class TrackerAgent:
         return command
 
     def _decide(self, frame: Frame, q: np.ndarray, features: Features, estimate: np.ndarray,
-                occluders: tuple[Occluder, ...], taker: np.ndarray) -> Action:
-        """The operator's forced action, else the policy's."""
+                occluders: tuple[Occluder, ...], taker: np.ndarray) -> Action | None:
+        """The operator's forced action, else the policy's (None: hold still)."""
         inp = DecisionInput(q=q, target_seen=features.target, context_belief=self.context.belief,
                             belief=self.filter.belief, estimate=estimate, people=taker, intrinsics=frame.intrinsics,
                             occluders=occluders, world=self.world, views=self.views)

@@ -11,7 +11,9 @@ Load and save as TOML::
     cfg.save("my.toml")
     cfg = TrackerConfig.from_dict({"particles": {"num_particles": 5000}})
 
-Unknown keys and out-of-range values raise :class:`ConfigError` naming the dotted key.
+Unknown keys, keys that have moved (``agent.cycle_stall_s`` is now ``safety.cycle_stall_s``) and
+values of the wrong type, shape or range raise :class:`ConfigError` naming the dotted key; the
+loader is :func:`tracker.schema.from_mapping`, shared with the ROS parameters.
 """
 
 from __future__ import annotations
@@ -19,10 +21,11 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Mapping
+
+from .schema import Validated, bounds, from_mapping
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -54,106 +57,18 @@ class ConfigError(ValueError):
     """
 
 
-def _range(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False, hi_open: bool = False) -> dict:
-    return {"range": (lo, hi, lo_open, hi_open)}
+class _Section(Validated):
+    """A section of the configuration: checked at construction, converted to plain dicts for TOML."""
 
-
-def _check_value(key: str, value: Any, meta: Mapping[str, Any]) -> None:
-    if "range" not in meta:
-        return
-    lo, hi, lo_open, hi_open = meta["range"]
-    values = value if isinstance(value, (list, tuple)) else [value]
-    for v in _flatten(values):
-        if not isinstance(v, (int, float)) or isinstance(v, bool):
-            raise ConfigError(f"{key}: expected a number, got {v!r}")
-        if not math.isfinite(v):
-            raise ConfigError(f"{key}: must be finite, got {v!r}")
-        if lo is not None and (v < lo or (lo_open and v == lo)):
-            raise ConfigError(f"{key}: {v!r} is below the allowed minimum {'>' if lo_open else '>='} {lo}")
-        if hi is not None and (v > hi or (hi_open and v == hi)):
-            raise ConfigError(f"{key}: {v!r} is above the allowed maximum {'<' if hi_open else '<='} {hi}")
-
-
-def _flatten(values):
-    for v in values:
-        if isinstance(v, (list, tuple)):
-            yield from _flatten(v)
-        else:
-            yield v
-
-
-class _Section:
-    """Mixin: validation on construction, conversion from/to plain dicts."""
-
-    def __post_init__(self) -> None:
-        self.validate(prefix=type(self).__name__)
-
-    def validate(self, prefix: str) -> None:
-        hints = typing.get_type_hints(type(self))
-        for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            key = f"{prefix}.{f.name}"
-            value = getattr(self, f.name)
-            hint = hints[f.name]
-            if typing.get_origin(hint) is Literal:
-                if value not in typing.get_args(hint):
-                    raise ConfigError(f"{key}: {value!r} is not one of {list(typing.get_args(hint))}")
-            elif hint is int and (not isinstance(value, int) or isinstance(value, bool)):
-                raise ConfigError(f"{key}: expected an integer, got {value!r}")
-            elif hint is bool and not isinstance(value, bool):
-                raise ConfigError(f"{key}: expected true or false, got {value!r}")
-            elif hint is float and (not isinstance(value, (int, float)) or isinstance(value, bool)):
-                raise ConfigError(f"{key}: expected a number, got {value!r}")
-            if hint is float or typing.get_origin(hint) is tuple:
-                # Every number must be finite, ranged or not.
-                _check_value(key, value, {"range": (None, None, False, False)})
-            _check_value(key, value, f.metadata)
-        self._check(prefix)
-
-    def _check(self, prefix: str) -> None:
-        """Cross-field checks; sections override."""
-
-    @classmethod
-    def _from_dict(cls, data: Mapping[str, Any], prefix: str):
-        if not isinstance(data, Mapping):
-            raise ConfigError(f"{prefix}: expected a table, got {type(data).__name__}")
-        hints = typing.get_type_hints(cls)
-        names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ConfigError(f"{prefix}.{unknown[0]}: unknown key (known: {', '.join(sorted(names))})")
-        kwargs: dict[str, Any] = {}
-        for name, value in data.items():
-            hint = hints[name]
-            key = f"{prefix}.{name}"
-            if isinstance(hint, type) and issubclass(hint, _Section):
-                kwargs[name] = hint._from_dict(value, key)
-            elif hint is float and isinstance(value, int) and not isinstance(value, bool):
-                kwargs[name] = float(value)
-            elif typing.get_origin(hint) is tuple:
-                if not isinstance(value, (list, tuple)):
-                    raise ConfigError(f"{key}: expected an array, got {value!r}")
-                kwargs[name] = _to_tuple(value)
-            else:
-                kwargs[name] = value
-        try:
-            obj = cls(**kwargs)
-        except ConfigError as err:
-            # Re-raise with the dotted path instead of the class name.
-            msg = str(err)
-            head, _, rest = msg.partition(".")
-            raise ConfigError(f"{prefix}.{rest}" if head == cls.__name__ else msg) from None
-        return obj
+    error_type = ConfigError
 
     def to_dict(self) -> dict[str, Any]:
+        """The section as nested dicts and lists (the TOML layout)."""
         out: dict[str, Any] = {}
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
             value = getattr(self, f.name)
             out[f.name] = value.to_dict() if isinstance(value, _Section) else _to_list(value)
         return out
-
-
-def _to_tuple(value):
-    return tuple(_to_tuple(v) if isinstance(v, (list, tuple)) else (float(v) if isinstance(v, int) and not isinstance(v, bool) else v) for v in value)
 
 
 def _to_list(value):
@@ -166,22 +81,22 @@ def _to_list(value):
 class ParticleFilterConfig(_Section):
     """Particle filter over the target's 3D position (paper section 2.3, appendix table)."""
 
-    num_particles: int = field(default=2000, metadata=_range(1, 10_000_000))
+    num_particles: int = field(default=2000, metadata=bounds(1, 10_000_000))
     """N_total: number of particles (appendix: 2000)."""
-    ess_threshold: float = field(default=1000.0, metadata=_range(0.0))
+    ess_threshold: float = field(default=1000.0, metadata=bounds(0.0))
     """N_ESS: resample when the effective sample size falls below this (appendix: 1000)."""
     resampling: Literal["residual", "systematic"] = "residual"
     """Resampling scheme; the paper uses the residual method."""
-    injection_fraction: float = field(default=0.01, metadata=_range(0.0, 0.5))
+    injection_fraction: float = field(default=0.01, metadata=bounds(0.0, 0.5))
     """Share of particles redrawn around the estimate at each resampling, against degeneracy."""
-    injection_variance: float = field(default=0.25, metadata=_range(0.0))
+    injection_variance: float = field(default=0.25, metadata=bounds(0.0))
     """Injected particles come from N(estimate, Cov + injection_variance I) (m^2; the detection variance)."""
-    relock_gate_sigmas: float = field(default=4.0, metadata=_range(0.0, lo_open=True))
+    relock_gate_sigmas: float = field(default=4.0, metadata=bounds(0.0, lo_open=True))
     """A hit is 'far from the particles' when too few lie within this many detection standard
     deviations of it (4: a true detection falls outside with probability 0.1 %)..."""
-    relock_min_fraction: float = field(default=0.01, metadata=_range(0.0, 1.0))
+    relock_min_fraction: float = field(default=0.01, metadata=bounds(0.0, 1.0))
     """... too few meaning fewer than this share of N (at least one particle)."""
-    relock_fraction: float = field(default=0.95, metadata=_range(0.0, 1.0))
+    relock_fraction: float = field(default=0.95, metadata=bounds(0.0, 1.0))
     """Share of particles re-seeded from N(z, Sigma I) around such a detection; the rest are
     resampled from the updated belief."""
 
@@ -190,23 +105,23 @@ class ParticleFilterConfig(_Section):
 class SensorConfig(_Section):
     """FOV-cone sensor model of eq. 13 and the depth coefficient of eq. 32."""
 
-    fov_horizontal_deg: float = field(default=58.0, metadata=_range(1.0, 179.0))
+    fov_horizontal_deg: float = field(default=58.0, metadata=bounds(1.0, 179.0))
     """Horizontal field of view (Xtion: 58 deg)."""
-    fov_vertical_deg: float = field(default=45.0, metadata=_range(1.0, 179.0))
+    fov_vertical_deg: float = field(default=45.0, metadata=bounds(1.0, 179.0))
     """Vertical field of view (Xtion: 45 deg)."""
-    d_min: float = field(default=0.4, metadata=_range(0.0))
+    d_min: float = field(default=0.4, metadata=bounds(0.0))
     """Closest range at which the depth camera sees anything (Xtion: about 0.4 m)."""
-    d_max: float = field(default=10.0, metadata=_range(0.0, lo_open=True))
+    d_max: float = field(default=10.0, metadata=bounds(0.0, lo_open=True))
     """d_max: maximum distance at which targets are recognised (appendix: 10 m)."""
-    p_d: float = field(default=0.95, metadata=_range(0.0, 1.0))
+    p_d: float = field(default=0.95, metadata=bounds(0.0, 1.0))
     """p_d: true-positive detection probability inside the FOV (appendix: 0.95)."""
-    p_e: float = field(default=0.01, metadata=_range(0.0, 1.0, hi_open=True))
+    p_e: float = field(default=0.01, metadata=bounds(0.0, 1.0, hi_open=True))
     """p_e: probability of a (false) detection when the target is outside the FOV (not given)."""
-    detection_variance: float = field(default=0.25, metadata=_range(0.0, lo_open=True))
+    detection_variance: float = field(default=0.25, metadata=bounds(0.0, lo_open=True))
     """Sigma: isotropic variance (m^2) of a target detection's 3D point (appendix: 0.25)."""
-    depth_slope: float = field(default=2.0, metadata=_range(0.0))
+    depth_slope: float = field(default=2.0, metadata=bounds(0.0))
     """beta of eq. 32: slope of the logistic drop of recognition with distance (not given)."""
-    occlusion_margin: float = field(default=0.15, metadata=_range(0.0))
+    occlusion_margin: float = field(default=0.15, metadata=bounds(0.0))
     """A particle counts as hidden when the measured depth at its pixel is this much nearer."""
 
 
@@ -214,27 +129,27 @@ class SensorConfig(_Section):
 class MotionConfig(_Section):
     """Context-conditioned hybrid motion model, eq. 3-6 and 35-37."""
 
-    sigma_x2: float = field(default=0.05, metadata=_range(0.0, lo_open=True))
+    sigma_x2: float = field(default=0.05, metadata=bounds(0.0, lo_open=True))
     """sigma_x^2 of the Visible prediction, eq. 35 (appendix: 0.05)."""
-    sigma_occ2: float = field(default=0.15, metadata=_range(0.0, lo_open=True))
+    sigma_occ2: float = field(default=0.15, metadata=bounds(0.0, lo_open=True))
     """sigma_occ^2 of the Occluded prediction, eq. 36 (appendix: 0.15)."""
-    sigma_human2: float = field(default=0.5, metadata=_range(0.0, lo_open=True))
+    sigma_human2: float = field(default=0.5, metadata=bounds(0.0, lo_open=True))
     """sigma_human^2 of the Disappearance prediction, eq. 37 (appendix: 0.5)."""
-    delta_offset: float = field(default=0.35, metadata=_range(0.0))
+    delta_offset: float = field(default=0.35, metadata=bounds(0.0))
     """delta_offset: distance behind the occluder where the target is expected (appendix: 0.35 m)."""
-    irrecoverable_sigma2: float = field(default=4.0, metadata=_range(0.0, lo_open=True))
+    irrecoverable_sigma2: float = field(default=4.0, metadata=bounds(0.0, lo_open=True))
     """Variance (m^2) of the broad Irrecoverable prior around the last estimate (not given)."""
-    velocity_decay: float = field(default=0.5, metadata=_range(0.0, 1.0))
+    velocity_decay: float = field(default=0.5, metadata=bounds(0.0, 1.0))
     """Per-second decay of the velocity estimate while the target is unseen (not given)."""
-    max_target_speed: float = field(default=2.0, metadata=_range(0.0))
+    max_target_speed: float = field(default=2.0, metadata=bounds(0.0))
     """Speeds above this (m/s) in the velocity estimate are clipped (not given)."""
-    context_redraw_time_s: float = field(default=1.0, metadata=_range(0.0, lo_open=True))
+    context_redraw_time_s: float = field(default=1.0, metadata=bounds(0.0, lo_open=True))
     """Mean time (s) after which a particle of a non-Visible component is redrawn from that
     component's Gaussian (eq. 36-37); in between it stays put. The paper redraws every step."""
-    surface_clearance: float = field(default=0.12, metadata=_range(0.0))
+    surface_clearance: float = field(default=0.12, metadata=bounds(0.0))
     """A particle predicted into a piece of furniture is lifted onto its top, this high above it
     (about half a bottle): objects rest on surfaces, they are not inside tables."""
-    target_height_range: tuple[float, float] = field(default=(0.0, 2.0), metadata=_range(-10.0, 10.0))
+    target_height_range: tuple[float, float] = field(default=(0.0, 2.0), metadata=bounds(-10.0, 10.0))
     """Heights (m) a target can have; predictions are clipped to this band."""
 
 
@@ -246,13 +161,13 @@ class ContextConfig(_Section):
     ActiveMove).
     """
 
-    lambda_or: float = field(default=0.2, metadata=_range(0.0, 1.0))
+    lambda_or: float = field(default=0.2, metadata=bounds(0.0, 1.0))
     """lambda_OR: overlap ratio above which a bbox is taken to occlude the target (eq. 28)."""
-    lambda_depth: float = field(default=0.3, metadata=_range(0.0))
+    lambda_depth: float = field(default=0.3, metadata=bounds(0.0))
     """lambda_depth: depth drop (m) inside the last target bbox that signals an occluder (eq. 30)."""
-    depth_window_s: float = field(default=1.0, metadata=_range(0.0, lo_open=True))
+    depth_window_s: float = field(default=1.0, metadata=bounds(0.0, lo_open=True))
     """Delta T of eq. 29: window (s) of the average target depth."""
-    feature_memory_s: float = field(default=3.0, metadata=_range(0.0))
+    feature_memory_s: float = field(default=3.0, metadata=bounds(0.0))
     """How long after a loss the last target bbox is still used for overlap/depth features."""
     observation_table: tuple[tuple[float, ...], ...] = field(
         default=(
@@ -262,7 +177,7 @@ class ContextConfig(_Section):
             (0.05, 0.70, 0.08, 0.08),  # theta_Depth
             (0.40, 0.40, 0.75, 0.75),  # theta_Human
         ),
-        metadata=_range(1e-6, 1.0 - 1e-6),
+        metadata=bounds(1e-6, 1.0 - 1e-6),
     )
     """Rows theta_Target, theta_OR, theta_Depth, theta_Human; columns V, O, D, I: p(theta_i=1|s).
 
@@ -275,7 +190,7 @@ class ContextConfig(_Section):
             (0.10, 0.08, 0.80, 0.02),
             (0.02, 0.02, 0.02, 0.94),
         ),
-        metadata=_range(0.0, 1.0),
+        metadata=bounds(0.0, 1.0),
     )
     """T(s, Track, s'): row s, column s'."""
     transition_search: tuple[tuple[float, ...], ...] = field(
@@ -285,7 +200,7 @@ class ContextConfig(_Section):
             (0.35, 0.05, 0.55, 0.05),
             (0.10, 0.02, 0.08, 0.80),
         ),
-        metadata=_range(0.0, 1.0),
+        metadata=bounds(0.0, 1.0),
     )
     """T(s, Search, s'): a search is what recovers a Disappearance."""
     transition_active_move: tuple[tuple[float, ...], ...] = field(
@@ -295,112 +210,111 @@ class ContextConfig(_Section):
             (0.10, 0.10, 0.75, 0.05),
             (0.05, 0.02, 0.03, 0.90),
         ),
-        metadata=_range(0.0, 1.0),
+        metadata=bounds(0.0, 1.0),
     )
     """T(s, ActiveMove, s'): a move to q* is what recovers an Occlusion."""
-    min_in_view: float = field(default=0.8, metadata=_range(0.0, 1.0))
+    min_in_view: float = field(default=0.8, metadata=bounds(0.0, 1.0))
     """Lower bound of the in-view share m used by the observation model (see
-    ContextModel.observation_likelihood): even with the belief outside the view a miss counts a
+    ContextObservationModel.feature_probabilities): even with the belief outside the view a miss counts a
     little against Visible, so that the belief cannot stay Visible while nothing is found."""
-    initial_belief: tuple[float, float, float, float] = field(default=(0.97, 0.01, 0.019, 0.001), metadata=_range(0.0, 1.0))
+    initial_belief: tuple[float, float, float, float] = field(default=(0.97, 0.01, 0.019, 0.001), metadata=bounds(0.0, 1.0))
     """b_0 over (V, O, D, I) at start: the target is in view. Irrecoverable starts far below
     Disappearance, since no feature tells them apart (see observation_table)."""
-    per_frame_transition_scale: float = field(default=0.0, metadata=_range(0.0, 1.0))
+    per_frame_transition_scale: float = field(default=0.0, metadata=bounds(0.0, 1.0))
     """Fraction of an action's transition applied per frame while the action runs (eq. 27 uses 0)."""
-    belief_floor: float = field(default=1e-4, metadata=_range(0.0, 0.1))
+    belief_floor: float = field(default=1e-4, metadata=bounds(0.0, 0.1))
     """Visible, Occluded and Disappearance are kept at least this probable, so none becomes
     impossible; Irrecoverable has no floor (it follows failed actions and the timeout only)."""
-    irrecoverable_timeout_s: float = field(default=60.0, metadata=_range(0.0, lo_open=True))
+    irrecoverable_timeout_s: float = field(default=60.0, metadata=bounds(0.0, lo_open=True))
     """Failure mode: target not re-located within this time -> Irrecoverable (paper: 1 min)."""
 
-    def _check(self, prefix: str) -> None:
-        for name in ("observation_table", "transition_track", "transition_search", "transition_active_move", "initial_belief"):
-            rows = getattr(self, name)
-            rows = rows if isinstance(rows, tuple) else (rows,)
-            flat = rows if name == "initial_belief" else [v for r in rows for v in (r if isinstance(r, tuple) else (r,))]
-            if any(isinstance(v, (tuple, bool)) or not isinstance(v, (int, float)) for v in flat):
-                raise ConfigError(f"{prefix}.{name}: every entry must be a number")
-        def is_4x4(m) -> bool:
-            return isinstance(m, tuple) and len(m) == 4 and all(isinstance(r, tuple) and len(r) == 4 for r in m)
-
-        if not is_4x4(self.observation_table):
-            raise ConfigError(f"{prefix}.observation_table: must be 4 rows x 4 columns")
-        if not isinstance(self.initial_belief, tuple) or len(self.initial_belief) != 4 or abs(sum(self.initial_belief) - 1.0) > 1e-6:
-            raise ConfigError(f"{prefix}.initial_belief: must be 4 probabilities summing to 1")
-        for name in ("transition_track", "transition_search", "transition_active_move"):
+    def _check(self, key: str) -> None:
+        # The field checks have run: every table is a tuple of tuples of finite numbers.
+        for name in ("observation_table", "transition_track", "transition_search", "transition_active_move"):
             m = getattr(self, name)
-            if not is_4x4(m):
-                raise ConfigError(f"{prefix}.{name}: must be 4 rows x 4 columns")
+            if len(m) != 4 or any(len(row) != 4 for row in m):
+                raise ConfigError(f"{key}.{name}: must be 4 rows x 4 columns")
+            if name == "observation_table":
+                continue
             for i, row in enumerate(m):
                 if abs(sum(row) - 1.0) > 1e-6:
-                    raise ConfigError(f"{prefix}.{name}: row {i} sums to {sum(row):.6f}, not 1")
+                    raise ConfigError(f"{key}.{name}: row {i} sums to {sum(row):.6f}, not 1")
+        if abs(sum(self.initial_belief) - 1.0) > 1e-6:
+            raise ConfigError(f"{key}.initial_belief: must be 4 probabilities summing to 1")
 
 
 @dataclass(frozen=True)
 class PlannerConfig(_Section):
     """High-level POMDP (section 3.3) and its online solver (AR-DESPOT, Ye et al. 2017)."""
 
-    method: Literal["despot", "pomcp", "greedy", "passive"] = "despot"
-    """Which decision method the agent uses; baselines are chosen by name."""
-    num_scenarios: int = field(default=100, metadata=_range(1, 100_000))
+    method: str = "despot"
+    """Which decision method the agent uses, by name: one of :data:`tracker.decision.METHODS`
+    (the registry is the only list of methods)."""
+    num_scenarios: int = field(default=100, metadata=bounds(1, 100_000))
     """K: sampled scenarios of the determinised sparse tree."""
-    max_depth: int = field(default=20, metadata=_range(1, 1000))
+    max_depth: int = field(default=20, metadata=bounds(1, 1000))
     """D: maximum depth of the search tree."""
-    regularization: float = field(default=0.01, metadata=_range(0.0))
+    regularization: float = field(default=0.01, metadata=bounds(0.0))
     """lambda: DESPOT's regularisation (pruning) constant."""
-    xi: float = field(default=0.95, metadata=_range(0.0, 1.0))
+    xi: float = field(default=0.95, metadata=bounds(0.0, 1.0))
     """xi: target gap reduction factor of the weighted excess uncertainty."""
-    gamma: float = field(default=0.9, metadata=_range(0.0, 1.0, hi_open=True))
+    gamma: float = field(default=0.9, metadata=bounds(0.0, 1.0, hi_open=True))
     """gamma: discount factor (appendix: 0.9)."""
-    psi: float = field(default=0.1, metadata=_range(0.0))
+    psi: float = field(default=0.1, metadata=bounds(0.0))
     """psi: coefficient normalising information gain in the reward, eq. 34 (appendix: 0.1)."""
     reward_visible: float = field(default=10.0)
     """R: positive reward for re-targeting, eq. 34 (appendix: 10)."""
-    time_budget_s: float = field(default=0.2, metadata=_range(0.0, lo_open=True))
+    time_budget_s: float = field(default=0.2, metadata=bounds(0.0, lo_open=True))
     """Wall-clock budget of one decision."""
-    max_trials: int = field(default=0, metadata=_range(0))
+    max_trials: int = field(default=0, metadata=bounds(0))
     """If > 0, stop after this many trials (deterministic); 0 means time budget only."""
-    evaluation_trials: int = field(default=50, metadata=_range(1, 1_000_000))
+    evaluation_trials: int = field(default=50, metadata=bounds(1, 1_000_000))
     """Trials per decision that ``activetrack eval`` gives the planner unless ``--budget wall``:
     what ``time_budget_s`` bought in the agent on the reference 2-core machine, calibrated once
     on 2026-12-15 (median 48 trials over the 40 decisions of 60 s despot trials of the five
     committed scenarios, seed 0; 50-53 in other runs) and then frozen, so that evaluation rows
     do not depend on the machine, its load or later speed-ups."""
-    rollout_depth: int = field(default=3, metadata=_range(0, 1000))
+    rollout_depth: int = field(default=3, metadata=bounds(0, 1000))
     """Default-policy rollouts run this many steps, then add the exact value of repeating one
     fixed action (still a valid lower bound); 0 rolls out to depth D. Short rollouts buy many
     more trials within the budget."""
-    search_budget_share: float = field(default=0.9, metadata=_range(0.0, 1.0, lo_open=True))
+    search_budget_share: float = field(default=0.9, metadata=bounds(0.0, 1.0, lo_open=True))
     """Share of time_budget_s given to the tree search; the rest covers sampling and the result."""
-    grid_resolution: float = field(default=0.5, metadata=_range(0.05))
+    grid_resolution: float = field(default=0.5, metadata=bounds(0.05))
     """Cell size (m) of the 2D grid of robot and target cells in the context POMDP states."""
-    pomcp_exploration: float = field(default=10.0, metadata=_range(0.0))
+    pomcp_exploration: float = field(default=10.0, metadata=bounds(0.0))
     """UCB exploration constant of the POMCP baseline."""
+
+    def _check(self, key: str) -> None:
+        from .decision import METHODS  # the registry imports this module
+
+        if self.method not in METHODS:
+            raise ConfigError(f"{key}.method: {self.method!r} is not a decision method; choose one of {', '.join(METHODS)}")
 
 
 @dataclass(frozen=True)
 class ViewSelectionConfig(_Section):
     """Next sensor configuration q* = argmax J = IG - travel - perception (eq. 17-21)."""
 
-    num_candidates: int = field(default=256, metadata=_range(1, 100_000))
+    num_candidates: int = field(default=256, metadata=bounds(1, 100_000))
     """Candidate configurations scored in one vectorised pass."""
-    base_reach: float = field(default=2.5, metadata=_range(0.0))
+    base_reach: float = field(default=2.5, metadata=bounds(0.0))
     """Candidate base positions are sampled within this radius (m) of the robot and of the estimate."""
-    travel_weight: float = field(default=0.05, metadata=_range(0.0))
+    travel_weight: float = field(default=0.05, metadata=bounds(0.0))
     """beta of eq. 19."""
-    travel_q: tuple[float, float, float, float, float] = field(default=(1.0, 1.0, 0.3, 0.05, 0.05), metadata=_range(0.0))
+    travel_q: tuple[float, float, float, float, float] = field(default=(1.0, 1.0, 0.3, 0.05, 0.05), metadata=bounds(0.0))
     """Diagonal of Q in eq. 19, for (x, y, theta, pan, tilt)."""
-    perception_weight: float = field(default=0.02, metadata=_range(0.0))
+    perception_weight: float = field(default=0.02, metadata=bounds(0.0))
     """gamma of eq. 20 (the utility's, not the POMDP's discount)."""
-    working_distance: float = field(default=1.3, metadata=_range(0.0))
+    working_distance: float = field(default=1.3, metadata=bounds(0.0))
     """Preferred distance (m) from camera to target; eq. 20 penalises deviation from it."""
-    refine_iterations: int = field(default=2, metadata=_range(0, 100))
+    refine_iterations: int = field(default=2, metadata=bounds(0, 100))
     """Greedy refinement rounds around the best samples."""
-    refine_samples: int = field(default=32, metadata=_range(1, 10_000))
+    refine_samples: int = field(default=32, metadata=bounds(1, 10_000))
     """Samples per refinement round."""
-    refine_sigma: tuple[float, float, float] = field(default=(0.3, 0.3, 0.3), metadata=_range(0.0))
+    refine_sigma: tuple[float, float, float] = field(default=(0.3, 0.3, 0.3), metadata=bounds(0.0))
     """Perturbation scale of (x, y, theta) in refinement."""
-    robot_radius: float = field(default=0.25, metadata=_range(0.0))
+    robot_radius: float = field(default=0.25, metadata=bounds(0.0))
     """Footprint radius (m) used to keep candidate bases out of furniture (HSR: about 0.22 m)."""
 
 
@@ -408,43 +322,43 @@ class ViewSelectionConfig(_Section):
 class ExecutorConfig(_Section):
     """The three actions' executors: Track, ActiveMove, Search."""
 
-    head_gain: float = field(default=3.0, metadata=_range(0.0))
+    head_gain: float = field(default=3.0, metadata=bounds(0.0))
     """Proportional gain from angular error to head velocity."""
-    base_gain: float = field(default=1.0, metadata=_range(0.0))
+    base_gain: float = field(default=1.0, metadata=bounds(0.0))
     """Proportional gain from position error to base velocity."""
-    yaw_gain: float = field(default=1.5, metadata=_range(0.0))
+    yaw_gain: float = field(default=1.5, metadata=bounds(0.0))
     """Proportional gain from heading error to base yaw rate."""
-    track_distance: float = field(default=1.3, metadata=_range(0.0))
+    track_distance: float = field(default=1.3, metadata=bounds(0.0))
     """Track keeps the base this far (m) from the target."""
-    track_distance_tolerance: float = field(default=0.5, metadata=_range(0.0))
+    track_distance_tolerance: float = field(default=0.5, metadata=bounds(0.0))
     """Track moves the base only when off the working distance by more than this."""
-    goal_tolerance: float = field(default=0.15, metadata=_range(0.0))
+    goal_tolerance: float = field(default=0.15, metadata=bounds(0.0))
     """ActiveMove/Search goal reached within this distance (m)."""
-    yaw_tolerance: float = field(default=0.15, metadata=_range(0.0))
+    yaw_tolerance: float = field(default=0.15, metadata=bounds(0.0))
     """Goal heading reached within this angle (rad)."""
-    look_duration_s: float = field(default=2.0, metadata=_range(0.0))
+    look_duration_s: float = field(default=2.0, metadata=bounds(0.0))
     """After arriving, ActiveMove and Search look this long before reporting failure."""
-    action_timeout_s: float = field(default=20.0, metadata=_range(0.0, lo_open=True))
+    action_timeout_s: float = field(default=20.0, metadata=bounds(0.0, lo_open=True))
     """An action that has not succeeded after this long reports failure."""
-    search_scan_rate: float = field(default=0.4, metadata=_range(0.0))
+    search_scan_rate: float = field(default=0.4, metadata=bounds(0.0))
     """Yaw rate (rad/s) of the base while scanning for people (below limits.base_angular_velocity)."""
-    search_look_first_s: float = field(default=1.5, metadata=_range(0.0))
+    search_look_first_s: float = field(default=1.5, metadata=bounds(0.0))
     """Search first looks at the estimate this long before it scans."""
-    search_scan_tilt: float = field(default=-0.3, metadata=_range(-1.57, 0.52))
+    search_scan_tilt: float = field(default=-0.3, metadata=bounds(-1.57, 0.52))
     """Head tilt (rad) while scanning: slightly down, so that the floor beyond ~1 m is in view."""
-    search_pan_amplitude: float = field(default=1.2, metadata=_range(0.0, 3.2))
+    search_pan_amplitude: float = field(default=1.2, metadata=bounds(0.0, 3.2))
     """Half-width (rad) of the head pan sweep while Search scans with no person known."""
-    search_sweep_period_s: float = field(default=6.0, metadata=_range(0.0, lo_open=True))
+    search_sweep_period_s: float = field(default=6.0, metadata=bounds(0.0, lo_open=True))
     """Period (s) of one full head sweep (left-right-left) during Search."""
-    search_person_sweep: float = field(default=0.5, metadata=_range(0.0, 3.2))
+    search_person_sweep: float = field(default=0.5, metadata=bounds(0.0, 3.2))
     """Half-width (rad, seen from the robot) of the sweep around a person."""
-    search_floor_height: float = field(default=0.05, metadata=_range(-1.0, 3.0))
+    search_floor_height: float = field(default=0.05, metadata=bounds(-1.0, 3.0))
     """Lowest height (m) the head looks at around a person (objects put on the floor)."""
-    search_table_height: float = field(default=0.75, metadata=_range(-1.0, 3.0))
+    search_table_height: float = field(default=0.75, metadata=bounds(-1.0, 3.0))
     """Highest height (m) the head looks at around a person (table tops)."""
-    search_person_distance: float = field(default=1.0, metadata=_range(0.0))
+    search_person_distance: float = field(default=1.0, metadata=bounds(0.0))
     """Search drives to this distance (m) of a detected person, then looks around them."""
-    success_frames: int = field(default=3, metadata=_range(1))
+    success_frames: int = field(default=3, metadata=bounds(1))
     """Consecutive target detections that make an action succeed."""
 
 
@@ -457,22 +371,22 @@ class RobotLimits(_Section):
     tilt_min: float = -1.57
     tilt_max: float = 0.52
     """Positive tilt looks up."""
-    head_velocity: float = field(default=1.0, metadata=_range(0.0))
+    head_velocity: float = field(default=1.0, metadata=bounds(0.0))
     """rad/s, both head joints."""
-    base_linear_velocity: float = field(default=0.22, metadata=_range(0.0))
+    base_linear_velocity: float = field(default=0.22, metadata=bounds(0.0))
     """m/s, design maximum of the omni base."""
-    base_angular_velocity: float = field(default=0.5, metadata=_range(0.0))
+    base_angular_velocity: float = field(default=0.5, metadata=bounds(0.0))
     """rad/s (Toyota navigation's value)."""
-    base_linear_acceleration: float = field(default=0.5, metadata=_range(0.0, lo_open=True))
+    base_linear_acceleration: float = field(default=0.5, metadata=bounds(0.0, lo_open=True))
     """m/s^2 (not published; a conservative value)."""
-    base_angular_acceleration: float = field(default=1.0, metadata=_range(0.0, lo_open=True))
+    base_angular_acceleration: float = field(default=1.0, metadata=bounds(0.0, lo_open=True))
     """rad/s^2 (not published; a conservative value)."""
 
-    def _check(self, prefix: str) -> None:
+    def _check(self, key: str) -> None:
         if self.pan_min >= self.pan_max:
-            raise ConfigError(f"{prefix}.pan_min: must be below pan_max")
+            raise ConfigError(f"{key}.pan_min: must be below pan_max")
         if self.tilt_min >= self.tilt_max:
-            raise ConfigError(f"{prefix}.tilt_min: must be below tilt_max")
+            raise ConfigError(f"{key}.tilt_min: must be below tilt_max")
 
 
 @dataclass(frozen=True)
@@ -494,11 +408,11 @@ class HeadChain(_Section):
 class CameraConfig(_Section):
     """Image size the tracker works at; intrinsics follow from the FOV unless given by the robot."""
 
-    width: int = field(default=160, metadata=_range(8, 8192))
-    height: int = field(default=120, metadata=_range(8, 8192))
-    frame_rate: float = field(default=30.0, metadata=_range(0.0, lo_open=True))
+    width: int = field(default=160, metadata=bounds(8, 8192))
+    height: int = field(default=120, metadata=bounds(8, 8192))
+    frame_rate: float = field(default=30.0, metadata=bounds(0.0, lo_open=True))
     """Camera frame rate (Xtion: 30 fps)."""
-    perception_rate: float = field(default=10.0, metadata=_range(0.0, lo_open=True))
+    perception_rate: float = field(default=10.0, metadata=bounds(0.0, lo_open=True))
     """Rate (Hz) at which frames are processed by the agent (one cycle per processed frame)."""
 
 
@@ -506,70 +420,80 @@ class CameraConfig(_Section):
 class AgentConfig(_Section):
     """The agent loop."""
 
-    relocation_distance: float = field(default=0.5, metadata=_range(0.0, lo_open=True))
+    relocation_distance: float = field(default=0.5, metadata=bounds(0.0, lo_open=True))
     """A re-location counts only if the estimate is within this distance (m) of the truth."""
     replan_on_context_change: bool = True
     """Replan as soon as the most likely context changes, not only when the action completes."""
-    context_change_confidence: float = field(default=0.7, metadata=_range(0.0, 1.0))
+    context_change_confidence: float = field(default=0.7, metadata=bounds(0.0, 1.0))
     """A change of the most likely context triggers a replan once its probability exceeds this."""
-    cycle_stall_s: float = field(default=0.3, metadata=_range(0.0, lo_open=True))
-    """Watchdog: a cycle slower than this stops the base."""
-    input_stale_s: float = field(default=0.5, metadata=_range(0.0, lo_open=True))
-    """Watchdog: odometry or camera older than this stops the base."""
-    obstacle_stop_distance: float = field(default=0.3, metadata=_range(0.0))
-    """Base motion towards a laser return nearer than this (m) is refused."""
-    estimated_occluder_radius: float = field(default=0.25, metadata=_range(0.0, lo_open=True))
+    estimated_occluder_radius: float = field(default=0.25, metadata=bounds(0.0, lo_open=True))
     """Radius (m) of the sphere that stands for an occluder found by the overlap or depth feature."""
-    velocity_smoothing: float = field(default=0.3, metadata=_range(0.0, 1.0))
+    velocity_smoothing: float = field(default=0.3, metadata=bounds(0.0, 1.0))
     """Exponential smoothing factor of the target velocity estimate from successive detections."""
-    max_cycle_dt: float = field(default=1.0, metadata=_range(0.0, lo_open=True))
+    max_cycle_dt: float = field(default=1.0, metadata=bounds(0.0, lo_open=True))
     """Longer gaps between frames are treated as this long in the prediction (after a dropout)."""
-    initial_variance: float = field(default=1.0, metadata=_range(0.0, lo_open=True))
+    initial_variance: float = field(default=1.0, metadata=bounds(0.0, lo_open=True))
     """Variance (m^2) of the particle cloud seeded before the first detection ..."""
-    initial_guess: tuple[float, float] = field(default=(2.0, 0.8), metadata=_range(0.0, 10.0))
+    initial_guess: tuple[float, float] = field(default=(2.0, 0.8), metadata=bounds(0.0, 10.0))
     """... around this point: (distance ahead of the robot, height) in m."""
-    gate_mahalanobis: float = field(default=4.0, metadata=_range(0.0, lo_open=True))
+    gate_mahalanobis: float = field(default=4.0, metadata=bounds(0.0, lo_open=True))
     """A target detection farther than this (Mahalanobis, against the particle cloud inflated by
     the detection variance) is held back until it is confirmed (a guard against false positives)."""
-    gate_confirm_frames: int = field(default=2, metadata=_range(1, 100))
+    gate_confirm_frames: int = field(default=2, metadata=bounds(1, 100))
     """Consecutive consistent detections that confirm a held-back detection."""
-    gate_confirm_distance: float = field(default=0.3, metadata=_range(0.0, lo_open=True))
+    gate_confirm_distance: float = field(default=0.3, metadata=bounds(0.0, lo_open=True))
     """Held-back detections within this distance (m) of each other count as consistent."""
-    estimate_depth_window_px: int = field(default=2, metadata=_range(0, 50))
+    estimate_depth_window_px: int = field(default=2, metadata=bounds(0, 50))
     """Half-size (px) of the depth window read at the estimate's pixel for the occlusion evidence."""
-    person_radius: float = field(default=0.2, metadata=_range(0.0, lo_open=True))
+    person_radius: float = field(default=0.2, metadata=bounds(0.0, lo_open=True))
     """A detected person hides what is behind a box this wide (half-width, m) ..."""
-    person_height: float = field(default=1.6, metadata=_range(0.0, lo_open=True))
+    person_height: float = field(default=1.6, metadata=bounds(0.0, lo_open=True))
     """... and this tall (m)."""
-    taker_radius: float = field(default=1.5, metadata=_range(0.0))
+    taker_radius: float = field(default=1.5, metadata=bounds(0.0))
     """A person seen within this distance (m) of where the lost target was last seen is taken to
     have it (the Disappearance context's person, eq. 37) ..."""
-    taker_speed: float = field(default=1.5, metadata=_range(0.0))
+    taker_speed: float = field(default=1.5, metadata=bounds(0.0))
     """... and is followed by nearest neighbour within a gate growing at this speed (m/s)."""
-    taker_memory_s: float = field(default=3.0, metadata=_range(0.0))
+    taker_memory_s: float = field(default=3.0, metadata=bounds(0.0))
     """After this long unseen, the taker's last position is no longer used (Search scans for
     them again; the next person seen within the gate is taken to be them)."""
-    search_view_turn: float = field(default=math.pi / 2, metadata=_range(-math.pi, math.pi))
+    search_view_turn: float = field(default=math.pi / 2, metadata=bounds(-math.pi, math.pi))
     """With no person known, Search's information gain (for the planner) is that of the view this
     far (rad) turned from the current heading."""
-    marker_min_robot_distance: float = field(default=0.35, metadata=_range(0.0))
+    marker_min_robot_distance: float = field(default=0.35, metadata=bounds(0.0))
     """An operator's occlusion marker must keep this far (m) from the robot's base centre."""
 
 
 @dataclass(frozen=True)
 class SafetyConfig(_Section):
-    """The safety layer and the watchdog (tracker.safety); thresholds are in ``agent``."""
+    """The safety layer and the watchdog (tracker.safety), and the robot link's last-line stop."""
 
+    cycle_stall_s: float = field(default=0.3, metadata=bounds(0.0, lo_open=True))
+    """Watchdog: an agent cycle slower than this (s) stops the base."""
+    input_stale_s: float = field(default=0.5, metadata=bounds(0.0, lo_open=True))
+    """Watchdog: odometry or camera older than this (s) stops the base; the ROS robot link also
+    stops the base when its odometry is older than this (wall time since arrival)."""
+    obstacle_stop_distance: float = field(default=0.3, metadata=bounds(0.0))
+    """Base motion towards a laser return nearer than this (m, from the base centre) is refused."""
     hold_head_when_stopped: bool = True
     """While stopped, drop head goals too, so that the whole robot stays still."""
-    watchdog_period_s: float = field(default=0.01, metadata=_range(0.0, lo_open=True))
+    watchdog_period_s: float = field(default=0.01, metadata=bounds(0.0, lo_open=True))
     """How often the watchdog thread checks its clocks (s); bounds its reaction delay."""
-    watchdog_repeat_s: float = field(default=0.1, metadata=_range(0.0, lo_open=True))
+    watchdog_repeat_s: float = field(default=0.1, metadata=bounds(0.0, lo_open=True))
     """While a watchdog condition holds, the stop is repeated at this interval (s): the HSR's base
     controller expects commands at >= 10 Hz and a best-effort message may be lost."""
     scan_origin_xy: tuple[float, float] = (0.17, 0.0)
     """Where the laser's rays start in the base frame (m): the HSR's base_range_sensor_link, about
     0.17 m ahead of the base centre (the simulator's laser sits there too)."""
+
+
+_MOVED_KEYS: dict[str, str] = {
+    "agent.cycle_stall_s": "safety.cycle_stall_s",
+    "agent.input_stale_s": "safety.input_stale_s",
+    "agent.obstacle_stop_distance": "safety.obstacle_stop_distance",
+}
+"""Keys of earlier versions (dotted, below ``config``) and where they live now (or what replaced
+them outside the configuration); a file that still uses one is refused with a message naming it."""
 
 
 @dataclass(frozen=True)
@@ -591,8 +515,32 @@ class TrackerConfig(_Section):
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "TrackerConfig":
-        """Build from nested dicts; missing keys take defaults, unknown keys raise ConfigError."""
-        return cls._from_dict(data, "config")
+        """Build from nested dicts; missing keys take defaults.
+
+        Raises:
+            ConfigError: naming the dotted key (``config.section.field``) of an unknown key, a key
+                that has moved (the message names where it is now) or a bad value.
+        """
+        return from_mapping(cls, data, key="config", error=ConfigError, moved=_MOVED_KEYS)
+
+    @staticmethod
+    def migrate(data: Mapping[str, Any]) -> dict[str, Any]:
+        """A copy of ``data`` with the keys of earlier versions moved to where they live now.
+
+        For records an earlier version wrote (a run log's configuration); a file a person edits is
+        refused instead, so that it gets corrected.
+        """
+        out = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
+        sections = {f.name for f in dataclasses.fields(TrackerConfig)}
+        for old, new in _MOVED_KEYS.items():
+            old_section, old_name = old.split(".")
+            new_section, _, new_name = new.partition(".")
+            section = out.get(old_section)
+            if isinstance(section, dict) and old_name in section:
+                value = section.pop(old_name)
+                if new_section in sections:  # else it left the configuration: dropped
+                    out.setdefault(new_section, {})[new_name] = value
+        return out
 
     @classmethod
     def load(cls, path: str | Path) -> "TrackerConfig":

@@ -20,7 +20,7 @@ Matrices are indexed [s, s'] (rows: from, columns: to); vectors by :class:`~trac
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Callable, Protocol
 
 import numpy as np
 
@@ -33,6 +33,7 @@ __all__ = [
     "ContextTransitionModel",
     "ContextObservationModel",
     "ContextEstimator",
+    "OracleContext",
     "encode_theta",
     "decode_theta",
     "NUM_OBSERVATIONS",
@@ -317,3 +318,34 @@ class ContextEstimator:
         predicted = self.predict(self._belief, action, completed=completed)
         self._belief = self.correct(predicted, theta, target_distance=target_distance, in_view=in_view)
         return self._belief.copy()
+
+
+class OracleContext:
+    """b(s) one-hot on the true context, read from the ground truth each frame (a :class:`ContextBelief`).
+
+    An evaluation baseline: what the tracker would do with perfect context estimation. The
+    failure timeout still declares Irrecoverable (:meth:`declare`) until the next frame's truth.
+
+    Args:
+        truth: returns the true context of the frame being processed.
+    """
+
+    def __init__(self, truth: Callable[[], Context]) -> None:
+        self.truth = truth
+        self.reset()
+
+    @property
+    def belief(self) -> np.ndarray:
+        return self._belief.copy()
+
+    def step(self, theta, action: Action | None, completed: bool, target_distance: float | None = None,
+             in_view: float | None = None) -> np.ndarray:
+        """The true context of this frame, one-hot (the features are not used)."""
+        self.declare(self.truth())
+        return self.belief
+
+    def declare(self, context: Context) -> None:
+        self._belief = np.eye(NUM_CONTEXTS)[Context(context)]
+
+    def reset(self) -> None:
+        self.declare(Context.VISIBLE)

@@ -288,8 +288,9 @@ class ContextPlanner:
     def to_cells(self, xy: np.ndarray, world: WorldMap) -> np.ndarray:
         """(M, 2) metric positions -> (M, 2) grid cells, clipped into the grid."""
         origin, res, shape = self.grid(world)
-        cells = np.floor((np.asarray(xy, np.float64)[:, :2] - origin) / res).astype(np.int64)
-        return np.clip(cells, 0, np.array(shape) - 1)
+        # Clipped before dividing and casting: a far position (any finite float) lands on the edge.
+        offset = np.clip(np.asarray(xy, np.float64)[:, :2] - origin, 0.0, res * np.array(shape))
+        return np.minimum(np.floor(offset / res).astype(np.int64), np.array(shape) - 1)
 
     def build_model(self, inp: PlanningInput) -> ContextPOMDP:
         _, res, shape = self.grid(inp.world)

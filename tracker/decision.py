@@ -11,7 +11,16 @@ in the code base; adding a method is one class here and one registry entry.
 * ``greedy`` tracks while the target is seen and otherwise moves to the best view q* (eq. 21),
   without the POMDP;
 * ``passive`` is a constant-velocity particle filter with head tracking only: it never moves
-  the base and its motion model stays Visible (the context belief is kept as an observer).
+  the base and its motion model stays Visible (the context belief is kept as an observer);
+* ``table`` is the fixed map from the most likely context to an action (Visible -> Track,
+  Occluded -> ActiveMove, Disappearance -> Search, Irrecoverable -> hold still), with the same
+  estimator, executors and replanning triggers as despot: what the POMDP search adds over the
+  map it would reduce to;
+* ``oracle-context`` is despot with the context belief replaced by the true context (one-hot,
+  in the motion mixture and in the planner), for the evaluation only: what imperfect context
+  estimation costs.
+
+A method is a :class:`MethodSpec`: its policy and where its context belief comes from.
 """
 
 from __future__ import annotations
@@ -35,15 +44,18 @@ __all__ = [
     "PomdpPolicy",
     "GreedyPolicy",
     "PassivePolicy",
+    "TablePolicy",
+    "MethodSpec",
     "POLICIES",
     "METHODS",
     "Method",
     "make_policy",
+    "method_spec",
     "motion_belief",
 ]
 
-Method = Literal["despot", "pomcp", "greedy", "passive"]
-"""A decision method's name (the keys of :data:`POLICIES`)."""
+Method = str
+"""A decision method's name: a key of :data:`POLICIES`."""
 
 
 @dataclass(frozen=True)
@@ -79,7 +91,7 @@ class DecisionPolicy(Protocol):
     """One decision method.
 
     Attributes:
-        name: the method's name in :data:`POLICIES`.
+        name: the policy's name (a method's, or its solver's).
         moves_base: False for a policy that only turns the head (the base command is dropped).
         uses_context: False for a policy whose motion model ignores the context belief (Visible only).
     """
@@ -92,8 +104,8 @@ class DecisionPolicy(Protocol):
         """A replanning trigger of the policy's own, besides completion and context change."""
         ...
 
-    def decide(self, inp: DecisionInput) -> Action:
-        """The next high-level action."""
+    def decide(self, inp: DecisionInput) -> Action | None:
+        """The next high-level action, or None to hold still."""
         ...
 
 
@@ -169,30 +181,74 @@ class PassivePolicy:
         return Action.TRACK
 
 
-POLICIES: dict[str, Callable[[TrackerConfig, np.random.Generator], DecisionPolicy]] = {
-    "despot": lambda config, rng: PomdpPolicy(config, rng, solver="despot"),
-    "pomcp": lambda config, rng: PomdpPolicy(config, rng, solver="pomcp"),
-    "greedy": lambda config, rng: GreedyPolicy(),
-    "passive": lambda config, rng: PassivePolicy(),
+_TABLE: dict[Context, Action | None] = {
+    Context.VISIBLE: Action.TRACK,
+    Context.OCCLUDED: Action.ACTIVE_MOVE,
+    Context.DISAPPEARANCE: Action.SEARCH,
+    Context.IRRECOVERABLE: None,
 }
-"""Every decision method by name: a factory of its policy from the configuration and the
-planner's random stream."""
+
+
+class TablePolicy:
+    """The fixed context-to-action map the context POMDP would reduce to without its search."""
+
+    name = "table"
+    moves_base = True
+    uses_context = True
+
+    def wants_replan(self, *, target_seen: bool, action: Action | None) -> bool:
+        return False
+
+    def decide(self, inp: DecisionInput) -> Action | None:
+        action = _TABLE[Context(int(np.argmax(inp.context_belief)))]
+        if action == Action.ACTIVE_MOVE:
+            inp.views.select(inp.belief, inp.q, inp.estimate, inp.occluders, inp.intrinsics)
+        return action
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """A decision method: its policy, and where its context belief comes from.
+
+    Attributes:
+        make_policy: the policy from the configuration and the planner's random stream.
+        context: ``"estimated"``, the agent's own context estimator (eq. 22-23); ``"oracle"``, the
+            true context read from the simulator's ground truth (evaluation only).
+    """
+
+    make_policy: Callable[[TrackerConfig, np.random.Generator], DecisionPolicy]
+    context: Literal["estimated", "oracle"] = "estimated"
+
+
+POLICIES: dict[str, MethodSpec] = {
+    "despot": MethodSpec(lambda config, rng: PomdpPolicy(config, rng, solver="despot")),
+    "pomcp": MethodSpec(lambda config, rng: PomdpPolicy(config, rng, solver="pomcp")),
+    "greedy": MethodSpec(lambda config, rng: GreedyPolicy()),
+    "table": MethodSpec(lambda config, rng: TablePolicy()),
+    "passive": MethodSpec(lambda config, rng: PassivePolicy()),
+    "oracle-context": MethodSpec(lambda config, rng: PomdpPolicy(config, rng, solver="despot"), context="oracle"),
+}
+"""Every decision method by name."""
 
 METHODS: tuple[str, ...] = tuple(POLICIES)
 """The decision methods' names, in the registry's order (for command-line choices and reports)."""
 
 
-def make_policy(method: str, config: TrackerConfig, rng: np.random.Generator) -> DecisionPolicy:
-    """The policy of a decision method.
+def method_spec(method: str) -> MethodSpec:
+    """The registry entry of a decision method.
 
     Raises:
         ValueError: ``method`` is not in :data:`POLICIES`.
     """
     try:
-        factory = POLICIES[method]
+        return POLICIES[method]
     except KeyError:
         raise ValueError(f"decision method must be one of {', '.join(METHODS)}, got {method!r}") from None
-    return factory(config, rng)
+
+
+def make_policy(method: str, config: TrackerConfig, rng: np.random.Generator) -> DecisionPolicy:
+    """The policy of a decision method (see :func:`method_spec`)."""
+    return method_spec(method).make_policy(config, rng)
 
 
 def motion_belief(policy: DecisionPolicy, context_belief: np.ndarray) -> np.ndarray:

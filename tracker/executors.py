@@ -7,11 +7,16 @@
   while nobody is known, then approaches the nearest person and sweeps the head around them.
 
 Commands follow :class:`~tracker.types.Command`: base twist (vx, vy, wz) in the BASE frame (map-frame
-errors are rotated by -theta) and head pan/tilt POSITION goals, clamped to ``config.limits``. Base
-speeds are kept within the velocity limits; acceleration limits are applied by the safety layer.
+errors are rotated by -theta) and head pan/tilt POSITION goals. An executor emits the command it
+intends (proportional gains, unsaturated); :mod:`tracker.safety` is the one place that clamps it to
+``config.limits`` (joints, velocities, accelerations). The executors read the pan limits only to
+decide: which of the angles pan + 2 pi n that look at a point the head can reach, and whether the
+base must turn because none can.
 
-Statuses: ``"running"`` until an executor decides ``"succeeded"`` or ``"failed"``; a terminal status
-is kept (with a stopped base and the head on the estimate) until :meth:`Executor.start` is called again.
+Statuses (:data:`ExecutorStatus`): ``"running"`` until an executor decides ``"succeeded"`` or
+``"failed"``; a terminal status is kept (with a stopped base and the head on the estimate) until
+:meth:`Executor.start` is called again. The agent reports it as a
+:data:`tracker.snapshot.ActionStatus`, which adds ``"idle"`` (no action running).
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from .kinematics import look_at_angles, wrap_angle
 from .types import Action, Command, InvalidInputError, WorldMap
 
 __all__ = [
-    "ActionStatus",
+    "ExecutorStatus",
     "ExecutorInput",
     "Executor",
     "TrackExecutor",
@@ -37,7 +42,8 @@ __all__ = [
     "make_executor",
 ]
 
-ActionStatus = Literal["running", "succeeded", "failed"]
+ExecutorStatus = Literal["running", "succeeded", "failed"]
+"""How an executor's action stands: still running, or decided (a subset of the snapshot's ActionStatus)."""
 
 
 @dataclass
@@ -102,7 +108,7 @@ class Executor:
         self.ex = config.executor
         self.limits = config.limits
         self._t0: float | None = None
-        self._status: ActionStatus = "running"
+        self._status: ExecutorStatus = "running"
         self._consecutive = 0
 
     # -------------------------------------------------------------- lifecycle
@@ -113,7 +119,7 @@ class Executor:
         self._consecutive = 0
         self._on_start(inp)
 
-    def step(self, inp: ExecutorInput) -> tuple[Command, ActionStatus]:
+    def step(self, inp: ExecutorInput) -> tuple[Command, ExecutorStatus]:
         """One cycle: the command to send and the action's status (starts the action if needed)."""
         if self._t0 is None:
             self.start(inp.t, inp)
@@ -125,7 +131,7 @@ class Executor:
         return command, status
 
     @property
-    def status(self) -> ActionStatus:
+    def status(self) -> ExecutorStatus:
         return self._status
 
     @property
@@ -140,7 +146,7 @@ class Executor:
     def _on_start(self, inp: ExecutorInput) -> None:
         """Subclass hook."""
 
-    def _step(self, inp: ExecutorInput) -> tuple[Command, ActionStatus]:  # pragma: no cover - abstract
+    def _step(self, inp: ExecutorInput) -> tuple[Command, ExecutorStatus]:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def _hold(self, inp: ExecutorInput) -> Command:
@@ -149,14 +155,17 @@ class Executor:
 
     # -------------------------------------------------------------- helpers
     def head_goal(self, q: np.ndarray, point: np.ndarray) -> tuple[float, float, bool]:
-        """Head (pan, tilt) position goal that looks at ``point`` from base pose q, clamped to the limits.
+        """Head (pan, tilt) position goal that looks at ``point`` from base pose q.
 
-        Among the pan angles pan + 2 pi n within [pan_min, pan_max] the one closest to the current pan
-        is taken (the HSR's pan range exceeds 2 pi minus a wedge).
+        Of the pan angles pan + 2 pi n that look at the point, the one within [pan_min, pan_max]
+        closest to the current pan is taken: the shortest turn the joint can make (the HSR's pan
+        range exceeds 2 pi minus a wedge). This chooses an angle; it clips nothing (the safety layer
+        clips a goal the joint cannot reach).
 
         Returns:
             (pan, tilt, pan_reachable): pan_reachable is False when no pan angle within the limits
-            looks at the point (it then lies in the unreachable wedge and the goal is clamped).
+            looks at the point (it lies in the unreachable wedge); the pan goal is then the look-at
+            angle itself, beyond a limit.
         """
         lim = self.limits
         pan, tilt = (float(a) for a in look_at_angles(q, point, self.config.head))
@@ -166,25 +175,7 @@ class Executor:
         reachable = [p for p in options if lim.pan_min <= p <= lim.pan_max]
         if reachable:
             pan = min(reachable, key=lambda p: abs(p - float(q[3])))
-            ok = True
-        else:
-            pan = float(np.clip(pan, lim.pan_min, lim.pan_max))
-            ok = False
-        return pan, float(np.clip(tilt, lim.tilt_min, lim.tilt_max)), ok
-
-    def clamp_head(self, pan: float, tilt: float) -> tuple[float, float]:
-        lim = self.limits
-        return float(np.clip(pan, lim.pan_min, lim.pan_max)), float(np.clip(tilt, lim.tilt_min, lim.tilt_max))
-
-    def clamp_twist(self, vx: float, vy: float, wz: float) -> tuple[float, float, float]:
-        """Scale (vx, vy) to at most base_linear_velocity (direction kept) and clip wz to base_angular_velocity."""
-        vmax = self.limits.base_linear_velocity
-        speed = math.hypot(vx, vy)
-        if speed > vmax:
-            scale = vmax / speed if speed > 0.0 else 0.0
-            vx, vy = vx * scale, vy * scale
-        wmax = self.limits.base_angular_velocity
-        return float(vx), float(vy), float(np.clip(wz, -wmax, wmax))
+        return pan, tilt, bool(reachable)
 
     @staticmethod
     def map_to_base(q: np.ndarray, dx: float, dy: float) -> tuple[float, float]:
@@ -193,10 +184,10 @@ class Executor:
         return c * dx + s * dy, -s * dx + c * dy
 
     def drive_to(self, q: np.ndarray, goal_xy: np.ndarray, goal_theta: float | None) -> tuple[float, float, float]:
-        """Proportional holonomic twist toward goal_xy (and goal_theta), in the base frame, within limits."""
+        """Proportional holonomic twist toward goal_xy (and goal_theta, by the shorter turn), in the base frame."""
         bx, by = self.map_to_base(q, float(goal_xy[0] - q[0]), float(goal_xy[1] - q[1]))
         wz = 0.0 if goal_theta is None else self.ex.yaw_gain * float(wrap_angle(goal_theta - q[2]))
-        return self.clamp_twist(self.ex.base_gain * bx, self.ex.base_gain * by, wz)
+        return self.ex.base_gain * bx, self.ex.base_gain * by, wz
 
 
 class TrackExecutor(Executor):
@@ -216,7 +207,7 @@ class TrackExecutor(Executor):
         self._turning = False
         self._driving = False
 
-    def _step(self, inp: ExecutorInput) -> tuple[Command, ActionStatus]:
+    def _step(self, inp: ExecutorInput) -> tuple[Command, ExecutorStatus]:
         ex = self.ex
         q, est = inp.q, inp.estimate
         if inp.features.target:
@@ -241,8 +232,7 @@ class TrackExecutor(Executor):
         vx = vy = 0.0
         if self._driving and distance > 0.0:
             vx, vy = ex.base_gain * error * bx / distance, ex.base_gain * error * by / distance
-        vx, vy, wz = self.clamp_twist(vx, vy, wz)
-        status: ActionStatus = "failed" if inp.t - self._last_seen > ex.look_duration_s else "running"
+        status: ExecutorStatus = "failed" if inp.t - self._last_seen > ex.look_duration_s else "running"
         return Command(vx=vx, vy=vy, wz=wz, pan=pan, tilt=tilt), status
 
 
@@ -265,7 +255,7 @@ class ActiveMoveExecutor(Executor):
     def phase(self) -> Literal["moving", "looking"]:
         return "moving" if self._looking_since is None else "looking"
 
-    def _step(self, inp: ExecutorInput) -> tuple[Command, ActionStatus]:
+    def _step(self, inp: ExecutorInput) -> tuple[Command, ExecutorStatus]:
         ex = self.ex
         q = inp.q
         if inp.q_star is not None:
@@ -280,7 +270,7 @@ class ActiveMoveExecutor(Executor):
             self._looking_since = None  # the goal moved away: drive again
 
         if self._consecutive >= ex.success_frames:
-            status: ActionStatus = "succeeded"
+            status: ExecutorStatus = "succeeded"
         elif self.elapsed(inp.t) > ex.action_timeout_s:
             status = "failed"
         elif self._looking_since is not None and inp.t - self._looking_since > ex.look_duration_s:
@@ -293,7 +283,7 @@ class ActiveMoveExecutor(Executor):
             pan, tilt, _ = self.head_goal(q, inp.estimate)
         else:
             vx = vy = wz = 0.0
-            pan, tilt = self.clamp_head(float(goal[3]), float(goal[4]))
+            pan, tilt = float(goal[3]), float(goal[4])
         return Command(vx=vx, vy=vy, wz=wz, pan=pan, tilt=tilt), status
 
 
@@ -301,9 +291,9 @@ class SearchExecutor(Executor):
     """Search: look for the people who may have taken the target (paper 3.3.2).
 
     No person known: first the head looks at the estimate for search_look_first_s (after a quick move
-    the belief is often right); then the base turns at search_scan_rate (within the angular limit) with
-    the head at search_scan_tilt (slightly down, so that the floor near the robot is in view), the pan
-    sweeping sinusoidally. Once a person is seen (inp.people non-empty; the nearest is
+    the belief is often right); then the base turns at search_scan_rate (capped by the safety layer's
+    yaw limit) with the head at search_scan_tilt (slightly down, so that the floor near the robot is
+    in view), the pan sweeping sinusoidally. Once a person is seen (inp.people non-empty; the nearest is
     remembered for the rest of the action and refreshed whenever people are seen): drive to the point at
     search_person_distance from that person on the robot's side, turning to face them, and sweep the
     head around them between floor and table heights. "succeeded" after success_frames consecutive
@@ -333,7 +323,7 @@ class SearchExecutor(Executor):
             goal = np.array([np.clip(goal[0], x0 + margin, x1 - margin), np.clip(goal[1], y0 + margin, y1 - margin)])
         return goal
 
-    def _step(self, inp: ExecutorInput) -> tuple[Command, ActionStatus]:
+    def _step(self, inp: ExecutorInput) -> tuple[Command, ExecutorStatus]:
         ex = tu = self.ex
         q = inp.q
         tau = self.elapsed(inp.t)
@@ -342,7 +332,7 @@ class SearchExecutor(Executor):
             self._person = inp.people[int(np.argmin(d))].copy()
 
         if self._consecutive >= ex.success_frames:
-            status: ActionStatus = "succeeded"
+            status: ExecutorStatus = "succeeded"
         elif tau > ex.action_timeout_s:
             status = "failed"
         else:
@@ -354,9 +344,8 @@ class SearchExecutor(Executor):
             return Command(pan=pan, tilt=tilt), status
         phase = 2.0 * math.pi * (tau - ex.search_look_first_s) / tu.search_sweep_period_s
         if self._person is None:
-            vx, vy, wz = self.clamp_twist(0.0, 0.0, ex.search_scan_rate)
-            pan, tilt = self.clamp_head(tu.search_pan_amplitude * math.sin(phase), ex.search_scan_tilt)
-            return Command(vx=vx, vy=vy, wz=wz, pan=pan, tilt=tilt), status
+            pan = tu.search_pan_amplitude * math.sin(phase)
+            return Command(wz=ex.search_scan_rate, pan=pan, tilt=ex.search_scan_tilt), status
 
         person = self._person
         goal = self.approach_goal(q, person, inp.world)
@@ -365,8 +354,8 @@ class SearchExecutor(Executor):
             vx, vy, wz = self.drive_to(q, goal, facing)
         else:
             yaw_err = float(wrap_angle(facing - q[2]))
+            vx, vy = 0.0, 0.0
             wz = ex.yaw_gain * yaw_err if abs(yaw_err) > ex.yaw_tolerance else 0.0
-            vx, vy, wz = self.clamp_twist(0.0, 0.0, wz)
         # Sweep: rotate the person's position about the robot by alpha, at a height between floor and table.
         alpha = tu.search_person_sweep * math.sin(phase)
         rel = person[:2] - q[:2]

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -30,7 +29,6 @@ from .types import CameraIntrinsics, Detection, Frame, InvalidInputError, Occlud
 
 __all__ = ["Features", "FeatureExtractor", "DetectionGate", "Sightings", "OcclusionEvidence", "overlap_ratio"]
 
-_KNOWN_LABELS = ("target", "person", "object")
 BBox = tuple[float, float, float, float]
 
 
@@ -126,32 +124,22 @@ class FeatureExtractor:
 
     # ------------------------------------------------------------------ helpers
     def _valid_detections(self, frame: Frame, rejected: list[str]) -> list[Detection]:
+        """The frame's detections clipped to the image (they checked their values when built); a
+        detection wholly outside the image is dropped with a reason."""
         out: list[Detection] = []
         for k, det in enumerate(frame.detections):
-            label = getattr(det, "label", None)
-            if label not in _KNOWN_LABELS:
-                rejected.append(f"detection {k}: unknown label {label!r} (expected one of {_KNOWN_LABELS})")
-                continue
             try:
                 out.append(det.validated(frame.intrinsics))
-            except (InvalidInputError, TypeError, ValueError, AttributeError) as err:
+            except InvalidInputError as err:
                 rejected.append(f"detection {k}: {err}")
         return out
 
     @staticmethod
     def _clean_depth(frame: Frame, rejected: list[str]) -> np.ndarray | None:
-        depth = frame.depth
-        if depth is None:
+        """The depth image as float64 with unknown pixels NaN (the frame checked its shape and type)."""
+        if frame.depth is None:
             return None
-        intr = frame.intrinsics
-        try:
-            arr = np.asarray(depth, dtype=np.float64)
-        except (TypeError, ValueError):
-            rejected.append("depth: not a numeric array; ignored")
-            return None
-        if arr.shape != (intr.height, intr.width):
-            rejected.append(f"depth: shape {arr.shape} differs from the intrinsics' {(intr.height, intr.width)}; ignored")
-            return None
+        arr = np.asarray(frame.depth, dtype=np.float64)
         bad = ~np.isfinite(arr) | (arr <= 0.0)
         # NaN is the documented "unknown" value and not worth a note; inf, zero and negative are.
         odd = bad & ~np.isnan(arr)
@@ -178,11 +166,7 @@ class FeatureExtractor:
         u = 0.5 * (bbox[0] + bbox[2])
         v = 0.5 * (bbox[1] + bbox[3])
         p_cam = np.array([(u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z, z, 1.0])
-        try:
-            pose = camera_pose(frame.q, self.head)
-        except (TypeError, ValueError, AttributeError):
-            return None
-        p = (pose @ p_cam)[:3]
+        p = (camera_pose(frame.q, self.head) @ p_cam)[:3]
         return p if np.all(np.isfinite(p)) else None
 
     # ------------------------------------------------------------------ main
@@ -196,10 +180,7 @@ class FeatureExtractor:
         """
         rejected: list[str] = []
         t = frame.t
-        t_ok = isinstance(t, numbers.Real) and not isinstance(t, bool) and math.isfinite(t)
-        if not t_ok:
-            rejected.append(f"frame time {t!r} is not finite; history not updated")
-        elif self._last_t is not None and t < self._last_t:
+        if self._last_t is not None and t < self._last_t:
             rejected.append(f"frame time {t} is before the previous {self._last_t}; history reset")
             self.reset()
 
@@ -215,7 +196,7 @@ class FeatureExtractor:
 
         # Last target box BB^i_{k-1}, forgotten feature_memory_s after the last sighting.
         last_bbox = self._last_bbox
-        if last_bbox is not None and t_ok and self._last_target_t is not None:
+        if last_bbox is not None and self._last_target_t is not None:
             if t - self._last_target_t > self.cfg.feature_memory_s:
                 last_bbox = None
 
@@ -257,20 +238,19 @@ class FeatureExtractor:
         people = np.asarray(people_pts, dtype=np.float64).reshape(-1, 3)
 
         # Update the history.
-        if t_ok:
-            self._last_t = float(t)
-            if best is not None:
-                self._last_bbox = best.bbox
-                self._last_target_t = float(t)
-                z_target = self._median_in(depth, best.bbox, intr)
-                if z_target is not None:
-                    self._depth_history.append((float(t), z_target))
-                while self._depth_history and self._depth_history[0][0] < t - self.cfg.depth_window_s:
-                    self._depth_history.popleft()
-            elif last_bbox is None:
-                self._last_bbox = None
-                self._last_target_t = None
-                self._depth_history.clear()
+        self._last_t = float(t)
+        if best is not None:
+            self._last_bbox = best.bbox
+            self._last_target_t = float(t)
+            z_target = self._median_in(depth, best.bbox, intr)
+            if z_target is not None:
+                self._depth_history.append((float(t), z_target))
+            while self._depth_history and self._depth_history[0][0] < t - self.cfg.depth_window_s:
+                self._depth_history.popleft()
+        elif last_bbox is None:
+            self._last_bbox = None
+            self._last_target_t = None
+            self._depth_history.clear()
 
         return Features(
             target=has_target,

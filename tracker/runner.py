@@ -83,14 +83,15 @@ class AgentRunner:
     def cycle(self) -> Snapshot | None:
         """One cycle: observe, step, command, notify. Returns None when there was no new frame."""
         with self._swap_lock:
-            frame = self.robot.observe()
-            if frame is None:
-                return None
-            if self.watchdog is not None:
-                # A frame carries both the camera image and the odometry of its capture.
-                self.watchdog.input_seen("camera")
-                self.watchdog.input_seen("odometry")
             try:
+                # Frames validate themselves when built, so a robot may refuse to build a malformed one.
+                frame = self.robot.observe()
+                if frame is None:
+                    return None
+                if self.watchdog is not None:
+                    # A frame carries both the camera image and the odometry of its capture.
+                    self.watchdog.input_seen("camera")
+                    self.watchdog.input_seen("odometry")
                 snap = self.agent.step(frame)
             except InvalidInputError as err:
                 # A malformed frame is dropped; the robot is stopped for this cycle.

@@ -1,12 +1,14 @@
 """The safety layer between the executors and the robot, and the watchdog that stops a stalled loop.
 
-Every command the agent sends passes :meth:`SafetyLayer.filter`, which applies, in order:
+Every command the agent sends passes :meth:`SafetyLayer.filter`, which applies, in order (steps 1-4
+are :func:`clamp_command`, the one clamp to the robot's limits; the ROS robot calls it too, as the
+last line before its twist and head publishers):
 
 1. **non-finite values**: a NaN or infinite base velocity zeroes the whole base twist, a non-finite
    head goal is dropped (the head stays where it is); each with a reason;
-2. **joint limits** on the head goals: the pan goal is taken as the equivalent angle (mod 2 pi)
-   inside ``[pan_min, pan_max]`` nearest the current pan, else clipped to the nearer limit; the
-   tilt goal is clipped to ``[tilt_min, tilt_max]``;
+2. **joint limits** on the head goals: the pan goal is clipped to ``[pan_min, pan_max]`` and the
+   tilt goal to ``[tilt_min, tilt_max]``. A goal is never wrapped (mod 2 pi): which of the
+   equivalent angles to look along is the executor's choice (its intent), the limit is ours;
 3. **velocity limits** on the base: the planar speed |(vx, vy)| is scaled down to
    ``base_linear_velocity`` (direction kept, the omni base has no preferred axis) and the yaw rate
    clipped to ``base_angular_velocity``;
@@ -15,7 +17,7 @@ Every command the agent sends passes :meth:`SafetyLayer.filter`, which applies, 
    ``base_angular_acceleration * dt``. Stopping is never delayed: a command whose linear (or
    angular) part is exactly zero passes that part at once;
 5. **obstacle refusal** (when a laser scan is given): the part of (vx, vy) pointing towards any
-   laser return nearer than ``agent.obstacle_stop_distance`` is removed, i.e. the velocity is
+   laser return nearer than ``safety.obstacle_stop_distance`` is removed, i.e. the velocity is
    projected onto the closest velocity that approaches none of them;
 6. **stops**: while the latched operator stop is set (:meth:`SafetyLayer.stop`) or the attached
    :class:`Watchdog` is tripped, the base is zeroed (and, with ``hold_head_when_stopped``, the head
@@ -37,35 +39,14 @@ import numpy as np
 from .config import RobotLimits, SafetyConfig, TrackerConfig
 from .types import Command, InvalidInputError
 
-__all__ = ["SafetyOptions", "clamp_command", "refuse_obstacle_motion", "SafetyLayer", "Watchdog", "InputKind"]
+__all__ = ["clamp_command", "refuse_obstacle_motion", "SafetyLayer", "Watchdog", "InputKind"]
 
 InputKind = Literal["odometry", "camera"]
 
-_TWO_PI = 2.0 * math.pi
-
-
-SafetyOptions = SafetyConfig
-"""The safety layer's parameters: the ``safety`` section of the configuration."""
-
-
-def _pan_within_limits(pan: float, current: float | None, lo: float, hi: float) -> float:
-    """The angle equivalent to ``pan`` (mod 2 pi) inside [lo, hi] nearest ``current``; else the nearer limit."""
-    ref = pan if current is None or not math.isfinite(current) else current
-    # Equivalents pan + 2 pi k that fall inside [lo, hi].
-    k_lo = math.ceil((lo - pan) / _TWO_PI)
-    k_hi = math.floor((hi - pan) / _TWO_PI)
-    if k_lo <= k_hi:
-        options = [pan + _TWO_PI * k for k in range(k_lo, k_hi + 1)]
-        return min(options, key=lambda a: (abs(a - ref), abs(a - pan)))
-    # No equivalent inside: the limit nearest in angle.
-    d_lo = abs((pan - lo + math.pi) % _TWO_PI - math.pi)
-    d_hi = abs((pan - hi + math.pi) % _TWO_PI - math.pi)
-    return lo if d_lo <= d_hi else hi
-
-
 LIMIT_NOTE = " limited to "
-"""Marks the notes of routine limit clamps (speed, yaw rate, acceleration), which happen every
-cycle while the robot accelerates; see :func:`is_limit_note`."""
+"""Marks the notes of routine limit clamps (joint range, speed, yaw rate, acceleration), which
+happen every cycle while the robot accelerates or the target lies beyond the head's reach; see
+:func:`is_limit_note`."""
 
 
 def is_limit_note(note: str) -> bool:
@@ -75,20 +56,17 @@ def is_limit_note(note: str) -> bool:
 
 def clamp_command(
     command: Command,
-    q: Sequence[float] | np.ndarray,
     previous: Command,
     dt: float,
     limits: RobotLimits,
     *,
     reasons: list[str] | None = None,
 ) -> Command:
-    """Clamp one command to the robot's joint, velocity and acceleration limits.
+    """Clamp one command to the robot's joint, velocity and acceleration limits (steps 1-4 of the module).
 
     Args:
-        command: what the executor wants to send.
-        q: (5,) current configuration (x, y, theta, pan, tilt); its pan picks among equivalent pan goals.
-            Non-finite entries are ignored (the goal is then clipped without unwrapping).
-        previous: the command sent last cycle (after clamping): the reference of the acceleration limit.
+        command: what the executor (or the operator) wants to send.
+        previous: the command sent last (after clamping): the reference of the acceleration limit.
         dt: seconds since ``previous`` was sent (>= 0; 0 allows no change except stopping).
         limits: the robot's limits.
         reasons: if given, a short note is appended for every change made.
@@ -97,14 +75,11 @@ def clamp_command(
         The clamped command (a new object; ``command`` is not modified).
 
     Raises:
-        InvalidInputError: ``dt`` is negative or not finite, or ``q`` does not have 5 values.
+        InvalidInputError: ``dt`` is negative or not finite.
     """
     notes: list[str] = [] if reasons is None else reasons
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt >= 0.0):
         raise InvalidInputError(f"clamp_command: dt must be a finite number >= 0, got {dt!r}")
-    qa = np.asarray(q, dtype=np.float64).reshape(-1)
-    if qa.shape != (5,):
-        raise InvalidInputError(f"clamp_command: q must have 5 values (x, y, theta, pan, tilt), got shape {qa.shape}")
 
     # 1. non-finite values.
     vx, vy, wz = (_as_float(command.vx), _as_float(command.vy), _as_float(command.wz))
@@ -121,22 +96,15 @@ def clamp_command(
 
     # 2. joint limits of the head.
     if pan is not None:
-        p = _pan_within_limits(float(pan), float(qa[3]), limits.pan_min, limits.pan_max)
-        if abs(p - float(pan)) > 1e-12 and not _same_angle(p, float(pan)):
-            notes.append(f"safety: pan goal {float(pan):.3f} clipped to {p:.3f} rad")
-        pan = p
+        pan = _clip_joint("pan", float(pan), limits.pan_min, limits.pan_max, notes)
     if tilt is not None:
-        t_ = float(np.clip(float(tilt), limits.tilt_min, limits.tilt_max))
-        if t_ != float(tilt):
-            notes.append(f"safety: tilt goal {float(tilt):.3f} clipped to {t_:.3f} rad")
-        tilt = t_
+        tilt = _clip_joint("tilt", float(tilt), limits.tilt_min, limits.tilt_max, notes)
 
     # 3. velocity limits of the base.
     speed = math.hypot(vx, vy)
     if speed > limits.base_linear_velocity:
-        s = limits.base_linear_velocity / speed
         notes.append(f"safety: base speed {speed:.3f} limited to {limits.base_linear_velocity:.3f} m/s")
-        vx, vy = vx * s, vy * s
+        vx, vy = _scale_to_speed(vx, vy, speed, limits.base_linear_velocity)
     if abs(wz) > limits.base_angular_velocity:
         notes.append(f"safety: yaw rate {wz:.3f} limited to {limits.base_angular_velocity:.3f} rad/s")
         wz = math.copysign(limits.base_angular_velocity, wz)
@@ -162,6 +130,31 @@ def clamp_command(
     return Command(vx=float(vx), vy=float(vy), wz=float(wz), pan=pan, tilt=tilt)
 
 
+def _scale_to_speed(vx: float, vy: float, speed: float, limit: float) -> tuple[float, float]:
+    """(vx, vy), of planar speed ``speed`` above ``limit``, scaled down to ``limit``, direction kept.
+
+    The scaled vector's speed can round an ulp above the limit (about one vector in five); it is then
+    scaled once more, which brings it within (all but a few vectors in a million). The two passes
+    are what the executors' own saturation followed by this clamp computed before the executors
+    stopped clamping, so the commands stay bit for bit the same.
+    """
+    s = limit / speed
+    vx, vy = vx * s, vy * s
+    rounded = math.hypot(vx, vy)
+    if rounded > limit:
+        s = limit / rounded
+        vx, vy = vx * s, vy * s
+    return vx, vy
+
+
+def _clip_joint(name: str, goal: float, lo: float, hi: float, notes: list[str]) -> float:
+    """``goal`` clipped to the joint range [lo, hi], with a note when it was outside."""
+    clipped = float(np.clip(goal, lo, hi))
+    if clipped != goal:
+        notes.append(f"safety: {name} goal {goal:.3f} limited to {clipped:.3f} rad")
+    return clipped
+
+
 def _as_float(v) -> float:
     try:
         return float(v)
@@ -172,10 +165,6 @@ def _as_float(v) -> float:
 def _finite_or_zero(v) -> float:
     f = _as_float(v)
     return f if math.isfinite(f) else 0.0
-
-
-def _same_angle(a: float, b: float) -> bool:
-    return abs((a - b + math.pi) % _TWO_PI - math.pi) < 1e-9
 
 
 def refuse_obstacle_motion(
@@ -237,9 +226,8 @@ class SafetyLayer:
     Thread-safe: :meth:`stop` and :meth:`resume` may be called from any thread (the dashboard's).
 
     Args:
-        config: the tracker configuration (``limits``, ``agent.obstacle_stop_distance``,
-            ``agent.input_stale_s``, ``camera.perception_rate``).
-        options: parameters not in the config.
+        config: the tracker configuration (``limits``, ``safety``, ``camera.perception_rate``).
+        options: the safety parameters to use instead of ``config.safety``.
         send_stop: optional callable that sends a zero command to the robot at once; :meth:`stop`
             calls it so that the operator's Stop does not wait for the next cycle.
         watchdog: an optional :class:`Watchdog`; while it is tripped, :meth:`filter` zeroes the base.
@@ -249,7 +237,7 @@ class SafetyLayer:
         self,
         config: TrackerConfig,
         *,
-        options: SafetyOptions | None = None,
+        options: SafetyConfig | None = None,
         send_stop: Callable[[], None] | None = None,
         watchdog: "Watchdog | None" = None,
     ) -> None:
@@ -306,7 +294,7 @@ class SafetyLayer:
         if dt <= 0.0:
             # Time went back (a reset or a replay) or stood still: restart from rest.
             return nominal, True
-        if dt > self.config.agent.input_stale_s:
+        if dt > self.config.safety.input_stale_s:
             # The robot has stopped by itself (and the watchdog has stopped it): restart from rest.
             return nominal, True
         return dt, False
@@ -321,8 +309,15 @@ class SafetyLayer:
     ) -> tuple[Command, list[str]]:
         """Make ``command`` safe to send at time ``t`` from configuration ``q``.
 
-        Never raises: a command that cannot be made safe (bad ``q``, malformed scan) becomes a stop,
-        with the reason.
+        Never raises: a command that cannot be made safe (a ``q`` that is not 5 values, a malformed
+        scan) becomes a stop, with the reason.
+
+        Args:
+            command: the intended command (an executor's or the operator's).
+            t: the time of the frame the command answers (s); the acceleration limit's ``dt``.
+            q: (5,) the configuration (x, y, theta, pan, tilt) the command was computed from; the
+                clamp does not depend on it (the limits are absolute), only its shape is checked.
+            scan: the frame's laser scan (angles, ranges) in the base frame, or None.
 
         Returns:
             (the command to send, notes on every change made).
@@ -333,20 +328,23 @@ class SafetyLayer:
             dt, from_rest = self._dt(t_f, reasons)
             previous = Command() if from_rest else self._previous
             try:
-                out = clamp_command(command, q, previous, dt, self.config.limits, reasons=reasons)
+                n = np.asarray(q, dtype=np.float64).size
+                if n != 5:
+                    raise InvalidInputError(f"q must have 5 values (x, y, theta, pan, tilt), got {n}")
+                out = clamp_command(command, previous, dt, self.config.limits, reasons=reasons)
             except (InvalidInputError, TypeError, ValueError) as err:
                 reasons.append(f"safety: command refused ({err}); stopping the base")
                 out = Command()
             if scan is not None and not (out.vx == 0.0 and out.vy == 0.0):
                 try:
                     angles, ranges = scan
-                    v = refuse_obstacle_motion((out.vx, out.vy), angles, ranges, self.config.agent.obstacle_stop_distance,
+                    v = refuse_obstacle_motion((out.vx, out.vy), angles, ranges, self.config.safety.obstacle_stop_distance,
                                                origin_xy=self.options.scan_origin_xy)
                 except (InvalidInputError, TypeError, ValueError) as err:
                     reasons.append(f"safety: laser scan unusable ({err}); stopping the base")
                     v = np.zeros(2)
                 if v[0] != out.vx or v[1] != out.vy:
-                    reasons.append(f"safety: obstacle within {self.config.agent.obstacle_stop_distance:.2f} m; "
+                    reasons.append(f"safety: obstacle within {self.config.safety.obstacle_stop_distance:.2f} m; "
                                    f"base velocity ({out.vx:.3f}, {out.vy:.3f}) reduced to ({v[0]:.3f}, {v[1]:.3f})")
                     out = Command(vx=float(v[0]), vy=float(v[1]), wz=out.wz, pan=out.pan, tilt=out.tilt)
             hold = self._stop_reason
@@ -369,9 +367,9 @@ class Watchdog:
 
     Conditions (checked every ``options.watchdog_period_s`` in a daemon thread):
 
-    * the agent cycle stalled: more than ``config.agent.cycle_stall_s`` since the last
+    * the agent cycle stalled: more than ``config.safety.cycle_stall_s`` since the last
       :meth:`cycle_done` (or since construction);
-    * an input is stale: more than ``config.agent.input_stale_s`` since the last
+    * an input is stale: more than ``config.safety.input_stale_s`` since the last
       :meth:`input_seen` of a kind ("odometry", "camera"); a kind is watched from its first report.
 
     ``send_stop`` is called when a condition starts and repeated every ``options.watchdog_repeat_s``
@@ -379,7 +377,7 @@ class Watchdog:
     (an operator's Stop is the latched one, :meth:`SafetyLayer.stop`).
 
     Args:
-        config: the tracker configuration (``agent.cycle_stall_s``, ``agent.input_stale_s``).
+        config: the tracker configuration (``safety.cycle_stall_s``, ``safety.input_stale_s``).
         send_stop: sends a zero command to the robot; called from the watchdog thread, so it must be
             thread-safe. Exceptions from it are counted in :attr:`errors` and do not kill the thread.
         options: check period and repeat interval.
@@ -391,11 +389,11 @@ class Watchdog:
         config: TrackerConfig,
         send_stop: Callable[[], None],
         *,
-        options: SafetyOptions | None = None,
+        options: SafetyConfig | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self.cycle_stall_s = config.agent.cycle_stall_s
-        self.input_stale_s = config.agent.input_stale_s
+        self.cycle_stall_s = config.safety.cycle_stall_s
+        self.input_stale_s = config.safety.input_stale_s
         self.options = options or config.safety
         self.send_stop = send_stop
         self._clock = clock

@@ -1,8 +1,8 @@
 """Every ROS-side name and number of the HSR bridge, with the HSR's defaults.
 
-Topic names, frames, joint names, QoS, time-sync slop, command rates, staleness limits and the
-detector front end live in :class:`RosParams`; the robot's kinematic limits are the tracker's
-(``TrackerConfig.limits``). Load from a ROS-style YAML parameter file::
+Topic names, frames, joint names, QoS, time-sync slop, command rates and the detector front end
+live in :class:`RosParams`; the robot's kinematic limits and safety thresholds are the tracker's
+(``TrackerConfig.limits``, ``TrackerConfig.safety``). Load from a ROS-style YAML parameter file::
 
     activetrack:
       ros__parameters:
@@ -12,21 +12,21 @@ detector front end live in :class:`RosParams`; the robot's kinematic limits are 
           kind: aruco
 
 (any top-level node name, ``/**`` included; nested tables or dotted keys such as
-``topics.odometry``). Unknown keys raise :class:`ParamsError` naming the dotted key. Defaults are
-from Toyota's published HSR ROS 2 interfaces. No rclpy here.
+``topics.odometry``). Unknown or moved keys and values of the wrong type, shape or range raise
+:class:`ParamsError` naming the dotted key (the loader is :func:`tracker.schema.from_mapping`, shared
+with the tracker configuration). Defaults are from Toyota's published HSR ROS 2 interfaces. No
+rclpy here.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-import types
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
 from hsr_bridge.detectors import DetectorConfig
+from tracker.schema import Validated, bounds, from_mapping
 
 __all__ = [
     "ParamsError",
@@ -48,8 +48,14 @@ class ParamsError(ValueError):
     """A parameter file or value is wrong; the message starts with the dotted key."""
 
 
+class _Params(Validated):
+    """A table of parameters, checked at construction."""
+
+    error_type = ParamsError
+
+
 @dataclass(frozen=True)
-class TopicNames:
+class TopicNames(_Params):
     """Topic names (ROS 2 HSR; ROS 1's ``/hsrb/`` prefix is gone). ``""`` disables an optional topic."""
 
     cmd_vel: str = "/omni_base_controller/cmd_vel"
@@ -72,7 +78,7 @@ class TopicNames:
 
 
 @dataclass(frozen=True)
-class FrameNames:
+class FrameNames(_Params):
     """TF frame names (REP-103)."""
 
     map: str = "map"
@@ -83,7 +89,7 @@ class FrameNames:
 
 
 @dataclass(frozen=True)
-class JointNames:
+class JointNames(_Params):
     """Head joint names in JointState and JointTrajectory."""
 
     pan: str = "head_pan_joint"
@@ -91,62 +97,61 @@ class JointNames:
 
 
 @dataclass(frozen=True)
-class QosParams:
+class QosParams(_Params):
     """Quality of service. Subscriptions are best effort, which matches any publisher."""
 
-    sensor_depth: int = 5
+    sensor_depth: int = field(default=5, metadata=bounds(1))
     """History depth of sensor subscriptions."""
     cmd_vel_reliability: Literal["best_effort", "reliable"] = "best_effort"
     """The HSR's cmd_vel subscriber is SensorDataQoS (best effort); "reliable" also matches it."""
-    cmd_vel_depth: int = 1
+    cmd_vel_depth: int = field(default=1, metadata=bounds(1))
     head_reliability: Literal["best_effort", "reliable"] = "reliable"
-    head_depth: int = 1
+    head_depth: int = field(default=1, metadata=bounds(1))
 
 
 @dataclass(frozen=True)
-class SyncParams:
+class SyncParams(_Params):
     """Approximate time synchronisation of the inputs into Frames."""
 
-    image_slop_s: float = 0.05
+    image_slop_s: float = field(default=0.05, metadata=bounds(0.0))
     """RGB and depth stamps may differ by at most this (s)."""
-    state_slop_s: float = 0.15
+    state_slop_s: float = field(default=0.15, metadata=bounds(0.0))
     """Odometry and joint states are taken nearest the image stamp, within this (s)."""
-    queue_size: int = 10
+    queue_size: int = field(default=10, metadata=bounds(1))
     """Messages kept per input while waiting for partners."""
 
 
 @dataclass(frozen=True)
-class CommandParams:
+class CommandParams(_Params):
     """How commands go out."""
 
-    rate_hz: float = 20.0
+    rate_hz: float = field(default=20.0, metadata=bounds(0.0, lo_open=True))
     """Twist republish rate while moving (the HSR zeroes velocity after 0.5 s without one)."""
-    hold_s: float = 0.4
-    """A base command older than this (no newer ``command()``) is replaced by zero."""
-    odom_stale_s: float = 0.5
-    """Odometry older than this (wall time since arrival) stops the base."""
-    zero_repeats: int = 3
+    hold_s: float = field(default=0.4, metadata=bounds(0.0, lo_open=True))
+    """A base command older than this (no newer ``command()``) is replaced by zero. (Stale
+    odometry stops the base after ``TrackerConfig.safety.input_stale_s``.)"""
+    zero_repeats: int = field(default=3, metadata=bounds(0))
     """Zero twists sent after motion ends, so the stop is not lost on a best-effort link."""
-    head_min_duration_s: float = 0.2
+    head_min_duration_s: float = field(default=0.2, metadata=bounds(0.0))
     """Shortest ``time_from_start`` of a head goal; longer goals follow the head velocity limit."""
-    head_epsilon: float = 0.005
+    head_epsilon: float = field(default=0.005, metadata=bounds(0.0))
     """A head goal closer than this (rad) to the last one sent is not resent..."""
-    head_republish_s: float = 1.0
+    head_republish_s: float = field(default=1.0, metadata=bounds(0.0, lo_open=True))
     """...unless this long has passed."""
 
 
 @dataclass(frozen=True)
-class LivenessParams:
+class LivenessParams(_Params):
     """Which topics are alive."""
 
-    startup_wait_s: float = 3.0
+    startup_wait_s: float = field(default=3.0, metadata=bounds(0.0, lo_open=True))
     """After this long, topics that have not delivered a message are reported silent."""
-    warn_period_s: float = 5.0
+    warn_period_s: float = field(default=5.0, metadata=bounds(0.0))
     """A warning of one kind is logged at most once per this period (with a count of repeats)."""
 
 
 @dataclass(frozen=True)
-class RosParams:
+class RosParams(_Params):
     """All ROS-side parameters of activetrack on the HSR."""
 
     node_name: str = "activetrack"
@@ -168,58 +173,11 @@ class RosParams:
     """Frames are resized to ``TrackerConfig.camera`` width x height after detection."""
 
 
-def _hint_is_dataclass(hint: Any) -> bool:
-    return isinstance(hint, type) and dataclasses.is_dataclass(hint)
-
-
-def _convert(value: Any, hint: Any, key: str) -> Any:
-    origin = typing.get_origin(hint)
-    if origin is Literal:
-        if value not in typing.get_args(hint):
-            raise ParamsError(f"{key}: {value!r} is not one of {list(typing.get_args(hint))}")
-        return value
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ParamsError(f"{key}: expected true or false, got {value!r}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ParamsError(f"{key}: expected an integer, got {value!r}")
-        return value
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ParamsError(f"{key}: expected a finite number, got {value!r}")
-        return float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise ParamsError(f"{key}: expected a string, got {value!r}")
-        return value
-    if origin in (tuple, typing.Union, types.UnionType) or hint is tuple:
-        if not isinstance(value, (list, tuple)):
-            raise ParamsError(f"{key}: expected a list, got {value!r}")
-        return _deep_tuple(value)
-    return value
-
-
-def _deep_tuple(value: Any) -> Any:
-    if isinstance(value, (list, tuple)):
-        return tuple(_deep_tuple(v) for v in value)
-    return value
-
-
-def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
-    if not isinstance(data, Mapping):
-        raise ParamsError(f"{prefix}: expected a table, got {data!r}")
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    kwargs: dict[str, Any] = {}
-    for name, value in data.items():
-        key = f"{prefix}.{name}" if prefix else name
-        if name not in names:
-            raise ParamsError(f"{key}: unknown parameter (known: {', '.join(sorted(names))})")
-        hint = hints[name]
-        kwargs[name] = _build(hint, value, key) if _hint_is_dataclass(hint) else _convert(value, hint, key)
-    return cls(**kwargs)
+_MOVED_KEYS: dict[str, str] = {
+    "command.odom_stale_s": "the tracker configuration's safety.input_stale_s",
+}
+"""Parameters of earlier versions (dotted) and where they live now; a file that still uses one is
+refused with a message naming the new place."""
 
 
 def _unflatten(data: Mapping[str, Any]) -> dict[str, Any]:
@@ -239,8 +197,12 @@ def _unflatten(data: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def params_from_dict(data: Mapping[str, Any]) -> RosParams:
-    """RosParams from a nested (or dotted-key) mapping; missing keys keep the HSR defaults."""
-    return _build(RosParams, _unflatten(data), "")
+    """RosParams from a nested (or dotted-key) mapping; missing keys keep the HSR defaults.
+
+    Raises:
+        ParamsError: naming the dotted key of an unknown or moved parameter or a bad value.
+    """
+    return from_mapping(RosParams, _unflatten(data), key="", error=ParamsError, moved=_MOVED_KEYS)
 
 
 def load_params(path: str | Path | None = None, *, overrides: Mapping[str, Any] | None = None) -> RosParams:

@@ -15,8 +15,11 @@ floored to a whole second), so times stay small; ground truth uses the same orig
 
 Outputs: the base twist is republished by a timer at ``command.rate_hz`` while non-zero (the
 HSR zeroes velocity after 0.5 s without a command), replaced by zero when the agent's last
-command is older than ``command.hold_s`` or the odometry older than ``command.odom_stale_s``;
+command is older than ``command.hold_s`` or the odometry older than ``safety.input_stale_s``;
 head goals go out as a one-point JointTrajectory whose duration follows the head speed limit.
+Both pass :func:`tracker.safety.clamp_command`, the safety layer's one clamp, as the last line
+before the robot: the head goals when they are sent (joint range), every published twist against
+the one published before it (speed, yaw rate, acceleration at the publisher's rate).
 """
 
 from __future__ import annotations
@@ -35,9 +38,9 @@ import numpy as np
 
 from tracker.config import TrackerConfig
 from tracker.kinematics import camera_pose, wrap_angle
+from tracker.safety import clamp_command
 from tracker.types import CameraIntrinsics, Command, Detection, Frame, InvalidInputError, RobotConfiguration
 
-from hsr_bridge.base_controller import BaseController, clamp_command
 from hsr_bridge.detectors import Detector, make_detector
 
 from .decoding import (
@@ -55,7 +58,7 @@ from .decoding import (
 )
 from .params import RosParams
 
-__all__ = ["RosRobot", "TopicStatus", "GroundTruth", "resize_frame_inputs"]
+__all__ = ["RosRobot", "TopicStatus", "RosGroundTruth", "resize_frame_inputs"]
 
 log = logging.getLogger(__name__)
 
@@ -75,8 +78,8 @@ class TopicStatus:
 
 
 @dataclass(frozen=True)
-class GroundTruth:
-    """The fake HSR's ground truth (debug topic), in the tracker's time base."""
+class RosGroundTruth:
+    """The fake HSR's ground truth (debug topic), in the tracker's time base; a :class:`tracker.metrics.GroundTruth`."""
 
     t: float
     target_position: tuple[float, float, float] | None
@@ -84,6 +87,14 @@ class GroundTruth:
     target_status: str | None
     q: tuple[float, ...] | None
     data: dict
+
+    @property
+    def target_position_odom(self) -> tuple[float, float, float] | None:
+        """(3,) true target centre in the tracker's odometry frame: ``target_position`` (exact odometry).
+
+        The debug topic gives only the position in ``map``.
+        """
+        return self.target_position
 
 
 def resize_frame_inputs(rgb: np.ndarray, depth: np.ndarray | None, intrinsics: CameraIntrinsics,
@@ -141,7 +152,7 @@ class RosRobot:
 
     Args:
         params: topic names, QoS, slop and rates (:class:`.params.RosParams`).
-        config: the tracker config (limits, head chain, camera size, executor gains).
+        config: the tracker config (limits, head chain, camera size, input staleness).
         detector: the front end; by default built from ``params.detector``.
         spin: spin the node in a background thread (False: the caller spins ``self.node``).
 
@@ -192,7 +203,7 @@ class RosRobot:
         self._rgb_info: Any = None
         self._depth_info: Any = None
         self._scan: tuple[float, np.ndarray, np.ndarray] | None = None
-        self._truth: deque[GroundTruth] = deque(maxlen=50)
+        self._truth: deque[RosGroundTruth] = deque(maxlen=50)
         self._last_frame_t: float | None = None
 
         def rel(r: str) -> ReliabilityPolicy:
@@ -232,8 +243,6 @@ class RosRobot:
         self._zeros_left = 0
         self._last_head: tuple[float, float] | None = None
         self._last_head_wall = -math.inf
-        self._controller = BaseController(config.limits, config.executor, stale_s=params.command.odom_stale_s)
-        self._use_controller = False
         self._timer = self.node.create_timer(1.0 / params.command.rate_hz, self._publish_twist)
         self._liveness_timer = self.node.create_timer(params.liveness.startup_wait_s, self._report_silent_once)
         self._closed = False
@@ -329,7 +338,7 @@ class RosRobot:
         target = data.get("target")
         q = data.get("q")
         with self._lock:
-            self._truth.append(GroundTruth(
+            self._truth.append(RosGroundTruth(
                 t=self._stamp(float(data["stamp"])),
                 target_position=None if target is None else tuple(float(v) for v in target),
                 target_visible=data.get("visible"),
@@ -426,29 +435,21 @@ class RosRobot:
         return RobotConfiguration(x=x, y=y, theta=float(wrap_angle(myaw + odom.theta)), pan=joints.pan, tilt=joints.tilt)
 
     def command(self, command: Command) -> None:
-        """Send one command: the base twist is held and republished; head goals go out now."""
+        """Send one command: the base twist is held and republished, head goals go out now.
+
+        The twist is clamped where it is published (:meth:`_publish_twist`); the head goals are
+        clipped to the joint range here, by the same clamp.
+        """
         if self._closed:
             return
-        cmd = clamp_command(command, self.config.limits)
+        # The head goals alone: with no twist, the acceleration limit (and so dt) plays no part.
+        head = clamp_command(Command(pan=command.pan, tilt=command.tilt), Command(), 0.0, self.config.limits)
         now = time.monotonic()
         with self._lock:
-            self._base_cmd = Command(vx=cmd.vx, vy=cmd.vy, wz=cmd.wz)
+            self._base_cmd = Command(vx=command.vx, vy=command.vy, wz=command.wz)
             self._base_cmd_wall = now
-            if not cmd.is_base_zero:
-                self._use_controller = False
-                self._controller.cancel()
-        if cmd.pan is not None or cmd.tilt is not None:
-            self._send_head(cmd.pan, cmd.tilt, now)
-
-    def drive_to(self, x: float, y: float, theta: float | None = None) -> None:
-        """Drive the base to a pose in ``map`` with :class:`BaseController` until reached or replaced."""
-        with self._lock:
-            self._controller.set_goal(x, y, theta)
-            self._use_controller = True
-
-    @property
-    def controller_status(self) -> str:
-        return self._controller.status
+        if head.pan is not None or head.tilt is not None:
+            self._send_head(head.pan, head.tilt, now)
 
     def _send_head(self, pan: float | None, tilt: float | None, now: float) -> None:
         with self._lock:
@@ -487,21 +488,14 @@ class RosRobot:
         now = time.monotonic()
         pc = self.params.command
         with self._lock:
-            odom_fresh = self._odom_wall is not None and now - self._odom_wall <= pc.odom_stale_s
-            if self._use_controller and self._odom:
-                o = self._odom[-1]
-                q = self._configuration(o, HeadJoints(t=o.t, pan=0.0, tilt=0.0))
-                cmd = self._controller.step((q.x, q.y, q.theta), now=now, odom_t=self._odom_wall or -math.inf)
-                if self._controller.status in ("reached", "idle"):
-                    self._use_controller = False
-            elif now - self._base_cmd_wall > pc.hold_s:
+            odom_fresh = self._odom_wall is not None and now - self._odom_wall <= self.config.safety.input_stale_s
+            if now - self._base_cmd_wall > pc.hold_s:
                 cmd = Command()
             else:
-                cmd = self._base_cmd
+                cmd = clamp_command(self._base_cmd, self._sent_cmd, 1.0 / pc.rate_hz, self.config.limits)
             if not odom_fresh and not cmd.is_base_zero:
                 self._warnings.warn("stale", f"odometry on {self.params.topics.odometry} is stale or missing: base stopped")
                 cmd = Command()
-            cmd = clamp_command(cmd, self.config.limits, previous=self._sent_cmd, dt=1.0 / pc.rate_hz) if not cmd.is_base_zero else cmd
             if cmd.is_base_zero:
                 if not self._sent_cmd.is_base_zero:
                     self._zeros_left = pc.zero_repeats
@@ -544,7 +538,7 @@ class RosRobot:
         if silent:
             self._logger.warning(f"no messages after {self.params.liveness.startup_wait_s:.0f} s on: {', '.join(silent)}")
 
-    def ground_truth(self) -> GroundTruth | None:
+    def ground_truth(self) -> RosGroundTruth | None:
         """Ground truth from the fake HSR's debug topic nearest the last observed frame (None on a real robot).
 
         None when the nearest is further than ``sync.state_slop_s`` from that frame: after the fake HSR
