@@ -1,19 +1,22 @@
 """Benchmark of the built-in HSR simulator.
 
-Prints
-* frames per second of render + detect (depth + labels + detector simulation, no RGB) at
-  160x120 and 320x240 in the default world (lab), over views swept around the room by the head,
-  measured as process CPU time on one core (numpy threads pinned to 1) and as wall time, with
-  the ratio to the issue's goal of 200 frames/s at 160x120; RGB shading separately;
+Prints, for each sensing profile (``realistic`` and ``ideal``, or the one given by --sensing):
+* frames per second of render + sense (depth + labels, then the profile's sensors: depth noise,
+  detector, encoders; no RGB) at 160x120 and 320x240 in the default world (lab), over views
+  swept around the room by the head, measured as process CPU time on one core (numpy threads
+  pinned to 1) and as wall time, with the ratio to the issue's goal of 200 frames/s at 160x120;
+  RGB shading separately;
 * the real-time factor of a headless run (simulated seconds per wall second) of a scenario
   with a scripted, non-planning robot whose head looks at the true target.
 
-The machine is shared with other work, so figures are noisy; repeat with --repeat.
+The ``ideal`` profile's figures are the simulator's cost before the sensing profiles (the same
+render and detector). The machine is shared with other work, so figures are noisy; repeat with
+--repeat.
 
 Examples::
 
     python bench/simulator.py
-    python bench/simulator.py --frames 2000 --scenario mixed --sim-seconds 300
+    python bench/simulator.py --frames 2000 --scenario mixed --sim-seconds 300 --sensing realistic
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from hsr_bridge.sim import SimulatedHSR, detect, load_world  # noqa: E402
+from hsr_bridge.sim import PROFILE_NAMES, SimulatedHSR, load_world  # noqa: E402
 from tracker.config import TrackerConfig  # noqa: E402
 from tracker.kinematics import camera_pose, look_at_angles  # noqa: E402
 from tracker.types import Command  # noqa: E402
@@ -47,9 +50,9 @@ def views(sim: SimulatedHSR, n: int) -> np.ndarray:
     return q
 
 
-def bench_render(width: int, height: int, frames: int, *, rgb: bool = False) -> tuple[float, float]:
+def bench_render(width: int, height: int, frames: int, sensing: str, *, rgb: bool = False) -> tuple[float, float]:
     cfg = TrackerConfig().replace(camera__width=width, camera__height=height)
-    sim = SimulatedHSR(load_world("lab"), None, cfg, seed=0)
+    sim = SimulatedHSR(load_world("lab"), None, cfg, seed=0, sensing=sensing)
     qs = views(sim, 64)
     poses = [camera_pose(q, cfg.head) for q in qs]
     prims = sim.primitives()
@@ -57,13 +60,13 @@ def bench_render(width: int, height: int, frames: int, *, rgb: bool = False) -> 
     for i in range(frames):
         pose = poses[i % len(poses)]
         r = sim.camera.render(pose, prims, sim.world.num_ids, colors=sim._colors, rgb=rgb)
-        detect(r, sim.world.instances, pose, sim.intrinsics, cfg.sensor, sim.detector_params, sim.detector_rng)
+        sim.sensors.measure(r, qs[i % len(qs)])
     cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
     return frames / cpu, frames / wall
 
 
-def bench_headless(scenario: str, sim_seconds: float) -> tuple[float, float, int]:
-    sim = SimulatedHSR(None, scenario, TrackerConfig(), seed=0)
+def bench_headless(scenario: str, sim_seconds: float, sensing: str) -> tuple[float, float, int]:
+    sim = SimulatedHSR(None, scenario, TrackerConfig(), seed=0, sensing=sensing)
     cpu0, wall0 = time.process_time(), time.perf_counter()
     frames = 0
     while sim.time < sim_seconds:
@@ -81,27 +84,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", default="mixed", help="scenario of the headless run")
     ap.add_argument("--sim-seconds", type=float, default=120.0, help="simulated seconds of the headless run")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--sensing", choices=PROFILE_NAMES, default=None, help="one sensing profile (default: both)")
     args = ap.parse_args(argv)
-    print("render + detect, world 'lab', views swept by the head (one core; CPU time and wall time)")
+    profiles = [args.sensing] if args.sensing else list(PROFILE_NAMES)
+    print("render + sense, world 'lab', views swept by the head (one core; CPU time and wall time)")
     for _ in range(args.repeat):
-        base = None
-        for (w, h) in ((160, 120), (320, 240)):
-            cpu_fps, wall_fps = bench_render(w, h, args.frames)
-            if base is None:
-                base = cpu_fps
-                extra = f"ratio to the {GOAL_FPS:.0f} frames/s goal: {cpu_fps / GOAL_FPS:5.2f}"
-            else:
-                extra = f"{base / cpu_fps:4.2f} x the cost of 160x120 (4 x the pixels)"
-            print(f"  {w}x{h}: {cpu_fps:7.0f} frames/s CPU, {wall_fps:7.0f} frames/s wall   {extra}")
-        cpu_fps, wall_fps = bench_render(160, 120, max(100, args.frames // 4), rgb=True)
-        print(f"  160x120 with RGB shading: {cpu_fps:7.0f} frames/s CPU, {wall_fps:7.0f} frames/s wall")
+        for sensing in profiles:
+            base = None
+            for (w, h) in ((160, 120), (320, 240)):
+                cpu_fps, wall_fps = bench_render(w, h, args.frames, sensing)
+                if base is None:
+                    base = cpu_fps
+                    extra = f"ratio to the {GOAL_FPS:.0f} frames/s goal: {cpu_fps / GOAL_FPS:5.2f}"
+                else:
+                    extra = f"{base / cpu_fps:4.2f} x the cost of 160x120 (4 x the pixels)"
+                print(f"  {sensing:9s} {w}x{h}: {cpu_fps:7.0f} frames/s CPU, {wall_fps:7.0f} frames/s wall   {extra}")
+            cpu_fps, wall_fps = bench_render(160, 120, max(100, args.frames // 4), sensing, rgb=True)
+            print(f"  {sensing:9s} 160x120 with RGB shading: {cpu_fps:7.0f} frames/s CPU, {wall_fps:7.0f} frames/s wall")
     cfg = TrackerConfig()
     print(f"headless run of '{args.scenario}' ({args.sim_seconds:.0f} simulated s; physics {cfg.camera.frame_rate:.0f} Hz, "
           f"perception {cfg.camera.perception_rate:.0f} Hz, {cfg.camera.width}x{cfg.camera.height}, laser on, "
           "scripted head looking at the true target)")
     for _ in range(args.repeat):
-        rtf_cpu, rtf_wall, frames = bench_headless(args.scenario, args.sim_seconds)
-        print(f"  real-time factor: {rtf_cpu:6.1f} x (CPU), {rtf_wall:6.1f} x (wall)   [{frames} frames]")
+        for sensing in profiles:
+            rtf_cpu, rtf_wall, frames = bench_headless(args.scenario, args.sim_seconds, sensing)
+            print(f"  {sensing:9s} real-time factor: {rtf_cpu:6.1f} x (CPU), {rtf_wall:6.1f} x (wall)   [{frames} frames]")
     return 0
 
 

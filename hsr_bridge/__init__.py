@@ -16,7 +16,8 @@ from .detectors import DetectorConfig as DetectorConfig
 from .detectors import make_detector as make_detector
 from .evaluation import TrialResult as TrialResult
 from .evaluation import compare_reports as compare_reports
-from .evaluation import run_evaluation as run_evaluation
+from .evaluation import plan_shards as plan_shards
+from .evaluation import run_sweep as run_sweep
 from .evaluation import run_trial as run_trial
 from .evaluation import write_report as write_report
 from .runlog import RunLogOptions as RunLogOptions

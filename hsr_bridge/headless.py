@@ -6,8 +6,10 @@ import argparse
 import json
 
 from tracker.config import TrackerConfig
+from tracker.decision import METHODS
 
-from .evaluation import METHODS, run_trial
+from .evaluation import run_trial
+from .sim import PROFILE_NAMES
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -18,9 +20,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
     parser.add_argument("--config", help="TOML configuration file")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    parser.add_argument("--sensing", choices=PROFILE_NAMES, default=PROFILE_NAMES[0],
+                        help="simulated sensing: realistic (default) or ideal (the filter's own sensor model)")
     args = parser.parse_args(argv)
     config = TrackerConfig.load(args.config) if args.config else TrackerConfig()
-    r = run_trial(args.scenario, args.method, args.seed, config=config, duration_s=args.duration)
+    r = run_trial(args.scenario, args.method, args.seed, config=config, duration_s=args.duration, sensing=args.sensing)
     if args.json:
         print(json.dumps({"scenario": r.scenario, "method": r.method, "seed": r.seed, **r.metrics, "loss_events": r.events}, indent=1))
         return 0

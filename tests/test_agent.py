@@ -13,20 +13,21 @@ from tracker.types import Action, Command, Context
 CFG = TrackerConfig().replace(planner__max_trials=40)
 
 
-def test_occluded_target_is_relocated_by_active_move():
-    r = run_trial("occlusion", "despot", 0, config=CFG, duration_s=30.0)
-    events = r.events
-    assert len(events) == 1, events
-    (e,) = events
-    # the crate slides in after 4-6 s of tracking; ActiveMove finds the target behind it
-    assert 4.0 <= e["start_t"] <= 8.0
+@pytest.mark.parametrize("sensing", ["ideal", "realistic"])
+def test_occluded_target_is_relocated_by_active_move(sensing):
+    r = run_trial("occlusion", "despot", 0, config=CFG, duration_s=30.0, sensing=sensing)
+    # the crate slides in after 4-6 s of tracking (and covers the target within about 2 s);
+    # ActiveMove finds the target behind it
+    (e,) = [e for e in r.events if 4.0 <= e["start_t"] <= 8.0]
     assert e["relocated"] and e["action"] == "active_move"
     assert e["end_t"] - e["start_t"] < 15.0
-    assert r.metrics["success_ratio"] == 1.0
+    if sensing == "ideal":  # the crate is the only cause of a loss when the sensing is ideal
+        assert len(r.events) == 1 and r.metrics["success_ratio"] == 1.0
 
 
 def test_target_carried_away_by_a_person_is_relocated_by_search():
-    r = run_trial("disappearance", "despot", 2, config=CFG, duration_s=45.0)
+    # ideal sensing: the person carrying the target off is the only cause of a loss
+    r = run_trial("disappearance", "despot", 2, config=CFG, duration_s=45.0, sensing="ideal")
     relocated = [e for e in r.events if e["relocated"]]
     assert relocated and relocated[0]["action"] == "search"
     # found where the person put it down (the metrics require the estimate within 0.5 m of the truth)

@@ -306,6 +306,7 @@ def test_time_plots_keep_the_last_minute_and_metrics_follow_known_answer(server)
 
     class Truth:
         target_position = TARGET
+        target_position_odom = TARGET
         target_visible = True
 
     # 70 s at 10 Hz: detected except from t = 61.0 to 62.9 (2 s loss), then relocated at 63.0.

@@ -1,11 +1,33 @@
-"""The evaluation harness: reproducible rows under the trial budget, and the row comparison."""
+"""The evaluation harness: reproducible rows on any backend, resumable sweeps, and the report's statistics."""
 
 from __future__ import annotations
 
 import json
+import math
 
-from hsr_bridge.evaluation import PRESETS, compare_reports, run_evaluation, with_budget, write_report
+import numpy as np
+import pytest
+
+from hsr_bridge.evaluation import (
+    PRESETS,
+    Preset,
+    bootstrap_interval,
+    compare_reports,
+    holm,
+    km_median,
+    load_shards,
+    minimum_detectable_difference,
+    paired_difference,
+    plan_shards,
+    restricted_mean,
+    run_sweep,
+    with_budget,
+    write_report,
+)
+from hsr_bridge.evaluation._command import main as eval_main
 from tracker.config import TrackerConfig
+
+TINY = Preset(trials=2, scenarios=("occlusion",), methods=("despot", "table"), duration_s=8.0)
 
 
 def test_budget_sets_the_frozen_trial_count_or_the_wall_clock():
@@ -15,14 +37,46 @@ def test_budget_sets_the_frozen_trial_count_or_the_wall_clock():
     assert with_budget(cfg.replace(planner__max_trials=7), "wall").planner.max_trials == 0
 
 
+def _report(results, folder):
+    headers, _ = load_shards(folder)
+    write_report(results, folder, command="test", preset_name="test", headers=headers)
+    return folder
+
+
 def test_quick_preset_gives_the_same_rows_in_one_process_and_in_two(tmp_path):
-    one = run_evaluation(PRESETS["quick"], workers=1, progress=False)
-    two = run_evaluation(PRESETS["quick"], workers=2, progress=False)
-    write_report(one, tmp_path / "one", command="test", preset_name="quick")
-    write_report(two, tmp_path / "two", command="test", preset_name="quick")
-    assert compare_reports(tmp_path / "one", tmp_path / "two") == []
+    shards = plan_shards(PRESETS["quick"])
+    one = run_sweep(shards, out=tmp_path / "one", config=TrackerConfig(), workers=1, progress=False)
+    two = run_sweep(shards, out=tmp_path / "two", config=TrackerConfig(), workers=2, progress=False)
+    assert compare_reports(_report(one, tmp_path / "one"), _report(two, tmp_path / "two")) == []
     assert {r.method for r in one} == {"despot", "passive"}
-    assert "Planner budget: 50 trials per decision" in (tmp_path / "one" / "report.md").read_text()
+    text = (tmp_path / "one" / "report.md").read_text()
+    assert "planner budget: trials (a fixed trial count per decision" in text and "sensing profile: realistic" in text
+
+
+def test_an_interrupted_sweep_resumes_to_the_rows_of_an_uninterrupted_one(tmp_path):
+    shards = plan_shards(TINY, shard_size=1)
+    assert len(shards) == 4
+    full = run_sweep(shards, out=tmp_path / "full", config=TrackerConfig(), progress=False)
+    run_sweep(shards[:2], out=tmp_path / "cut", config=TrackerConfig(), progress=False)  # stopped after two shards
+    with pytest.raises(ValueError, match="--resume"):
+        run_sweep(shards, out=tmp_path / "cut", config=TrackerConfig(), progress=False)
+    with pytest.raises(ValueError, match="another configuration"):
+        run_sweep(shards, out=tmp_path / "cut", config=TrackerConfig().replace(planner__max_trials=7), resume=True, progress=False)
+    resumed = run_sweep(shards, out=tmp_path / "cut", config=TrackerConfig(), resume=True, progress=False)
+    assert [r.to_dict() | {"wall_s": 0} for r in resumed] == [r.to_dict() | {"wall_s": 0} for r in full]
+
+
+def test_the_ray_backend_gives_the_rows_of_the_process_pool(tmp_path):
+    shards = plan_shards(Preset(trials=1, scenarios=("occlusion",), methods=("despot", "passive"), duration_s=5.0))
+    local = run_sweep(shards, out=tmp_path / "pool", config=TrackerConfig(), workers=2, progress=False)
+    on_ray = run_sweep(shards, out=tmp_path / "ray", config=TrackerConfig(), backend="ray", progress=False)
+    assert compare_reports(_report(local, tmp_path / "pool"), _report(on_ray, tmp_path / "ray")) == []
+
+
+def test_the_command_refuses_a_missing_scenario_in_one_line(tmp_path, capsys):
+    assert eval_main(["--scenarios", str(tmp_path / "nowhere.toml"), "--trials", "1", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("activetrack eval:") and "nowhere.toml" in err[0]
 
 
 def _folder(path, rows):
@@ -40,3 +94,40 @@ def test_compare_reports_ignores_timing_and_names_every_other_difference(tmp_pat
     assert changed == ["occlusion/despot/3: loss_events [{'start_t': 1.0, 'end_t': 2.0}] != [{'start_t': 1.0, 'end_t': 2.5}]"]
     extra = compare_reports(a, _folder(tmp_path / "d", [row, {**row, "seed": 4}]))
     assert extra == [f"occlusion/despot/4: only in {tmp_path / 'd'}"]
+
+
+# -- statistics, each against an answer worked out by hand ----------------------------------------------
+DURATIONS = np.array([2.0, 3.0, 5.0, 7.0, 10.0])
+FAILURES = np.array([2.0, np.nan, 5.0, np.nan, 10.0])  # trials 2 and 4 never failed (censored at 3 s and 7 s)
+
+
+def test_kaplan_meier_median_and_restricted_mean_of_censored_failure_times():
+    # S = 1 - 1/5 = 0.8 after 2 s; 0.8 (1 - 1/3) = 0.5333 after 5 s (at risk: 5, 7, 10); 0 after 10 s
+    assert km_median(DURATIONS, FAILURES) == 10.0
+    assert restricted_mean(DURATIONS, FAILURES, cap=8.0) == pytest.approx(2 * 1.0 + 3 * 0.8 + 3 * 0.8 * 2 / 3)
+    assert km_median(DURATIONS, np.full(5, np.nan)) == math.inf  # nobody failed
+    assert restricted_mean(DURATIONS, np.full(5, np.nan), cap=8.0) == 8.0
+
+
+def test_holm_adjusts_by_rank_and_keeps_the_order():
+    # sorted 0.005, 0.01, 0.03, 0.04 -> 4 x 0.005, 3 x 0.01, 2 x 0.03, max(0.06, 1 x 0.04)
+    assert holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+
+
+def test_minimum_detectable_difference_is_the_normal_power_formula():
+    # (z_0.975 + z_0.8) sd / sqrt(n) = (1.959964 + 0.841621) / 10
+    assert minimum_detectable_difference(1.0, 100, alpha=0.05) == pytest.approx(0.2801585, rel=1e-6)
+
+
+def test_paired_bootstrap_finds_a_constant_shift_and_matches_the_normal_interval_of_noisy_pairs():
+    b = np.linspace(0.0, 1.0, 50)
+    shift = paired_difference(b + 0.3, b)
+    assert (shift.estimate, shift.low, shift.high) == pytest.approx((0.3, 0.3, 0.3)) and shift.p_value < 1e-3
+    rng = np.random.default_rng(0)
+    d = rng.normal(0.2, 1.0, 400)
+    iv = paired_difference(b.mean() + d, np.full(400, b.mean()))
+    half = 1.959964 * d.std(ddof=1) / math.sqrt(400)
+    assert iv.estimate == pytest.approx(d.mean())
+    assert iv.high - iv.low == pytest.approx(2 * half, rel=0.1)
+    mean_only = bootstrap_interval(list(d))
+    assert mean_only.high - mean_only.low == pytest.approx(2 * half, rel=0.1)

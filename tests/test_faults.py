@@ -17,6 +17,7 @@ import pytest
 from hsr_bridge.sim import SimulatedHSR
 from tracker.agent import TrackerAgent
 from tracker.config import SafetyConfig, TrackerConfig
+from tracker.metrics import RELOCATION_DISTANCE_M
 from tracker.runner import AgentRunner
 from tracker.safety import Watchdog
 from tracker.types import Action, Command, Context, Frame
@@ -53,7 +54,7 @@ def _setup(seed: int = 3):
 
 
 def _near_truth(snap, sim) -> bool:
-    return float(np.linalg.norm(snap.estimate - sim.ground_truth().target_position)) <= CFG.agent.relocation_distance
+    return float(np.linalg.norm(snap.estimate - sim.ground_truth().target_position_odom)) <= RELOCATION_DISTANCE_M
 
 
 @pytest.mark.parametrize("mode", ["blind", "no_frames"])

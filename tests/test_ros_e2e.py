@@ -20,6 +20,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace as NS
 
 import numpy as np
 import pytest
@@ -225,6 +226,37 @@ def test_commands_are_clamped_republished_at_rate_and_stopped(ros):
         listener.destroy_node()
 
 
+def test_the_robot_path_clamps_with_the_safety_layers_one_clamp(ros):
+    """Out-of-limit commands leave RosRobot exactly as the agent's SafetyLayer would send them."""
+    from tracker.safety import SafetyLayer
+
+    robot = make_robot()
+    rate = robot.params.command.rate_hz
+    # A safety layer whose nominal cycle is the publisher's period: the same dt on both paths.
+    layer = SafetyLayer(TrackerConfig().replace(camera__perception_rate=rate))
+    twists, heads = [], []
+    robot._cmd_pub = NS(publish=lambda m: twists.append((m.linear.x, m.linear.y, m.angular.z)))
+    robot._head_pub = NS(publish=lambda m: heads.append(list(m.points[-1].positions)))
+    lim = robot.config.limits
+    try:
+        robot._guarded("odometry", robot._on_odometry, odom_msg(5.0, 0.0, 0.0, 0.0))
+        wanted = Command(vx=1.0, vy=-0.5, wz=-2.0, pan=3.0, tilt=-2.0)
+        robot.command(wanted)
+        for _ in range(12):
+            robot._publish_twist()
+        expected = [layer.filter(Command(vx=wanted.vx, vy=wanted.vy, wz=wanted.wz), t=k / rate, q=np.zeros(5))[0]
+                    for k in range(12)]
+        assert twists == [pytest.approx((c.vx, c.vy, c.wz), rel=1e-12, abs=1e-15) for c in expected]
+        assert math.hypot(*twists[-1][:2]) == pytest.approx(lim.base_linear_velocity) and twists[-1][2] == -lim.base_angular_velocity
+        assert heads == [[lim.pan_max, lim.tilt_min]]  # clipped, not wrapped (3.0 - 2 pi would be inside)
+        # Stopping is never delayed: a zero linear part goes out at once, as from the safety layer.
+        robot.command(Command(wz=-0.5))
+        robot._publish_twist()
+        assert twists[-1] == (0.0, 0.0, -0.5)
+    finally:
+        robot.close()
+
+
 # -- two processes over DDS ------------------------------------------------------------------------
 
 def _env() -> dict[str, str]:
@@ -243,7 +275,7 @@ def _relocated(log: Path) -> list:
     from tracker.metrics import compute_metrics
 
     run = read_run(log)  # also reads a log that is still being written
-    m = compute_metrics(records_for_metrics(run), relocation_distance=(run.config or TrackerConfig()).agent.relocation_distance)
+    m = compute_metrics(records_for_metrics(run))
     return [e for e in m.loss_events if e.relocated]
 
 
@@ -292,7 +324,7 @@ def test_agent_tracks_through_occlusion_against_fake_hsr_over_dds(tmp_path):
     assert len(run.snapshots) >= 100, f"only {len(run.snapshots)} cycles logged"
     assert len(run.ground_truth) == len(run.snapshots)  # the truth came over the debug topic, every cycle
     records = records_for_metrics(run)
-    m = compute_metrics(records, relocation_distance=run.config.agent.relocation_distance)
+    m = compute_metrics(records)
     # the occlusion happened (the target was truly hidden for a while) ...
     hidden = [r for r in records if r.truth_visible is False]
     assert len(hidden) >= 10, "the box never hid the target"

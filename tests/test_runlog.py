@@ -62,7 +62,7 @@ def test_round_trip_of_n_cycles(tmp_path):
     path = tmp_path / "run.mcap"
     snaps = [make_snapshot(k, rng) for k in range(25)]
     truths = [{"target_position": rng.normal(size=3), "target_visible": bool(k % 3), "people": [[1.0, 2.0, 0.0]]} for k in range(25)]
-    cfg = TrackerConfig().replace(agent__relocation_distance=0.75)
+    cfg = TrackerConfig().replace(planner__max_trials=7)
     with RunLogWriter(path, config=cfg, metadata={"scenario": "occlusion"}, options=RunLogOptions(max_particles=10)) as w:
         for s, g in zip(snaps, truths):
             w.write_cycle(s, make_frame(s), g)
@@ -248,12 +248,12 @@ def test_metrics_command_on_a_hand_made_log(tmp_path, capsys):
     assert "SR  success ratio     0.500  (1/2 losses re-located)" in out
     assert "TR  tracking ratio    0.400  (target truly visible 0.800)" in out
     assert "ART restoring time    2.00 s" in out
-    assert "FT  failure time      4.5 s" in out
+    assert "FT  failure time      n/a" in out
     assert cli.main(["metrics", str(path), "--json"]) == 0
     m = json.loads(capsys.readouterr().out)
     assert m["success_ratio"] == 0.5 and m["sr_search"] == 1.0 and m["sr_active_move"] == 0.0
-    assert m["art_s"] == pytest.approx(2.0) and m["failure_time_s"] == pytest.approx(4.5)
-    assert m["tracking_ratio"] == pytest.approx(0.4) and m["true_visible_ratio"] == pytest.approx(0.8)
+    assert m["art_s"] == pytest.approx(2.0) and m["failure_time_s"] is None and m["declared_failure_time_s"] == pytest.approx(4.5)
+    assert m["tracking_ratio"] == pytest.approx(0.4) and m["believed_visible_ratio"] == pytest.approx(0.4) and m["true_visible_ratio"] == pytest.approx(0.8)
     # With a 1.5 m relocation distance the off-by-1.0-m detection at 2.5 s already counts.
     assert cli.main(["metrics", str(path), "--json", "--relocation-distance", "1.5"]) == 0
     assert json.loads(capsys.readouterr().out)["art_s"] == pytest.approx(1.5)
@@ -283,7 +283,7 @@ def test_metrics_from_the_log_equal_the_live_metrics_of_a_simulated_run(tmp_path
         live.append(CycleRecord(t=snap.t, believed_context=int(np.argmax(snap.context_belief)),
                                 action=None if snap.action is None else int(snap.action),
                                 target_detected=bool(snap.theta[0] > 0.5), estimate=tuple(map(float, snap.estimate)),
-                                failed=snap.failed, truth_position=tuple(map(float, gt.target_position)),
+                                failed=snap.failed, truth_position=tuple(map(float, gt.target_position_odom)),
                                 truth_visible=bool(gt.target_visible)))
 
     path = tmp_path / "sim.mcap"
@@ -296,4 +296,4 @@ def test_metrics_from_the_log_equal_the_live_metrics_of_a_simulated_run(tmp_path
     assert len(run.snapshots) == len(live) >= 110
     assert [e.kind for e in run.operator_events] == ["override"]
     assert records_for_metrics(run) == live
-    assert metrics_of_run(run) == compute_metrics(live, relocation_distance=cfg.agent.relocation_distance)
+    assert metrics_of_run(run) == compute_metrics(live)

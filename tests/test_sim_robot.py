@@ -17,9 +17,11 @@ LIM = CFG.limits
 
 
 def lab_sim(start=None, **kw) -> SimulatedHSR:
+    """The static lab; ideal sensing (exact joint readings) unless told otherwise: these tests are of the mechanics."""
     world = load_world("lab")
     if start is not None:
         world = world.with_robot_start(RobotConfiguration(*start))
+    kw.setdefault("sensing", "ideal")
     return SimulatedHSR(world, None, CFG, seed=0, **kw)
 
 

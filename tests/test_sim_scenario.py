@@ -143,7 +143,7 @@ def test_occlusion_hides_the_target_and_a_sideways_move_reveals_it():
                 continue
             qq[3:5] = look_at_angles(qq, target, CFG.head)
             r = sim.render_result(qq)
-            if visibility(r, sim.world.target_id).is_visible(sim.detector_params):
+            if visibility(r, sim.world.target_id).is_visible(sim.truth_visibility):
                 revealed.append((sign, shift))
                 break
     assert revealed, "no base position 1-2 m sideways sees the target again"

@@ -420,8 +420,6 @@ class CameraConfig(_Section):
 class AgentConfig(_Section):
     """The agent loop."""
 
-    relocation_distance: float = field(default=0.5, metadata=bounds(0.0, lo_open=True))
-    """A re-location counts only if the estimate is within this distance (m) of the truth."""
     replan_on_context_change: bool = True
     """Replan as soon as the most likely context changes, not only when the action completes."""
     context_change_confidence: float = field(default=0.7, metadata=bounds(0.0, 1.0))
@@ -491,6 +489,7 @@ _MOVED_KEYS: dict[str, str] = {
     "agent.cycle_stall_s": "safety.cycle_stall_s",
     "agent.input_stale_s": "safety.input_stale_s",
     "agent.obstacle_stop_distance": "safety.obstacle_stop_distance",
+    "agent.relocation_distance": "tracker.metrics.RELOCATION_DISTANCE_M (the judge's constant, not a tracker parameter)",
 }
 """Keys of earlier versions (dotted, below ``config``) and where they live now (or what replaced
 them outside the configuration); a file that still uses one is refused with a message naming it."""

@@ -254,7 +254,11 @@ class SceneView:
                 h.position = c - c0
         if not (self.truth_enabled and self._truth_visible):
             return
-        pos = np.asarray(getattr(truth, "target_position", np.full(3, np.nan)), dtype=np.float64).ravel()
+        # The true target where the tracker's estimate should be: in the frame the robot believes
+        # it is in (the map position where the truth has no odometry frame).
+        odom = getattr(truth, "target_position_odom", None)
+        pos = np.asarray(odom if odom is not None else getattr(truth, "target_position", np.full(3, np.nan)),
+                         dtype=np.float64).ravel()
         present = pos.shape == (3,) and bool(np.all(np.isfinite(pos))) and getattr(truth, "target_status", "") != "hidden"
         if "target" in self._truth_meshes:
             h, c0 = self._truth_meshes["target"]

@@ -120,7 +120,7 @@ class Dashboard:
         server: a ``viser.ViserServer``.
         runner: the :class:`tracker.runner.AgentRunner` to show and steer; None in replay mode
             (no operator controls).
-        config: the tracker configuration (FOV, head chain, relocation distance for metrics).
+        config: the tracker configuration (FOV, head chain).
         world_map: what the tracker knows of the world (drawn when ``meshes`` is None).
         meshes: the simulator's ``world.meshes()``.
         mode: ``"demo"`` (simulator: ground truth, run controls), ``"ros"``, or ``"replay"``.
@@ -289,7 +289,7 @@ class Dashboard:
         if len(records) < 2:
             return "**Metrics so far:** -"
         try:
-            m = compute_metrics(records, relocation_distance=self.config.agent.relocation_distance)
+            m = compute_metrics(records)
         except Exception as err:  # noqa: BLE001 - a metrics bug must not blank the dashboard
             log.exception("metrics failed")
             return f"**Metrics so far:** unavailable ({type(err).__name__})"

@@ -2,6 +2,7 @@
 
     activetrack demo [--scenario occlusion] [--world lab] [--seed 0] [--port 8080] [--host 127.0.0.1]
                      [--method despot|pomcp|greedy|passive] [--log run.mcap] [--token TOKEN | --insecure]
+                     [--sensing realistic|ideal]
 
 Binding an address other than loopback needs ``--token`` (default: env ``ACTIVETRACK_TOKEN``;
 browsers without it watch but cannot operate, STOP excepted) or ``--insecure``; otherwise the
@@ -47,8 +48,9 @@ class DemoSimulation:
     """
 
     def __init__(self, runner: Any, config: TrackerConfig, *, world: str | None, scenario: str, seed: int,
-                 method: str | None, realtime: bool = True) -> None:
+                 method: str | None, realtime: bool = True, sensing: str = "realistic") -> None:
         self.runner = runner
+        self.sensing = sensing
         self.config = config
         self.world_name = world
         self.scenario_name = scenario
@@ -68,7 +70,7 @@ class DemoSimulation:
 
         scen = load_scenario(scenario)
         w = load_world(world or scen.world)
-        sim = SimulatedHSR(w, scen, self.config, seed=self.seed, realtime=self.realtime, render_rgb=True)
+        sim = SimulatedHSR(w, scen, self.config, seed=self.seed, realtime=self.realtime, render_rgb=True, sensing=self.sensing)
         sim.speed = self._speed
         agent = TrackerAgent(self.config, world=w.world_map(), seed=self.seed, method=self.method)  # type: ignore[arg-type]
         return sim, agent
@@ -145,13 +147,15 @@ class DemoApp:
 def build_demo(*, scenario: str = "occlusion", world: str | None = None, seed: int = 0, host: str = "127.0.0.1",
                port: int = 8080, method: str | None = None, config: TrackerConfig | None = None,
                realtime: bool = True, start: bool = True, options: Any = None,
-               log_path: str | None = None, operator_token: str | None = None, insecure: bool = False) -> DemoApp:
+               log_path: str | None = None, operator_token: str | None = None, insecure: bool = False,
+               sensing: str = "realistic") -> DemoApp:
     """Build (and by default start) the simulator, agent, runner and dashboard.
 
     ``options`` is a :class:`webui.dashboard.DashboardOptions` (display rates); defaults if None.
     ``log_path`` records the run (every cycle, ground truth, operator events) for ``activetrack replay``.
     ``operator_token``: only browsers that enter it operate (STOP excepted); a non-loopback ``host``
     without a token raises ValueError unless ``insecure``.
+    ``sensing``: the simulator's sensing profile, ``"realistic"`` or ``"ideal"`` (``hsr_bridge.sim.sensing``).
     """
     import viser
 
@@ -165,7 +169,7 @@ def build_demo(*, scenario: str = "occlusion", world: str | None = None, seed: i
 
     config = config or TrackerConfig()
     simulation = DemoSimulation(None, config, world=world, scenario=scenario, seed=seed, method=method,
-                                realtime=realtime)
+                                realtime=realtime, sensing=sensing)
     sim, agent = simulation.make(world, scenario)
     simulation.world_name = sim.world.name
     runner = AgentRunner(sim, agent)
@@ -211,6 +215,8 @@ def _attach_run_log(runner: Any, path: str, config: TrackerConfig, truth: Any, m
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from hsr_bridge.sim import PROFILE_NAMES
+
     p = argparse.ArgumentParser(prog="activetrack demo", description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", default="occlusion", help="scenario name or file (default: occlusion)")
     p.add_argument("--world", default=None, help="world name or file (default: the scenario's world)")
@@ -220,6 +226,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=METHODS, default=None,
                    help="decision method (default: the config's, despot)")
     p.add_argument("--config", default=None, help="TOML configuration file (default: paper defaults)")
+    p.add_argument("--sensing", choices=PROFILE_NAMES, default=PROFILE_NAMES[0],
+                   help="simulated sensing: realistic (default) or ideal (the filter's own sensor model)")
     p.add_argument("--log", default=None, metavar="RUN.mcap", help="record the run for `activetrack replay`")
     p.add_argument("--token", default=os.environ.get("ACTIVETRACK_TOKEN") or None,
                    help="operator token: browsers must enter it to operate (STOP excepted); default: $ACTIVETRACK_TOKEN")
@@ -237,7 +245,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         app = build_demo(scenario=args.scenario, world=args.world, seed=args.seed, host=args.host, port=args.port,
                          method=args.method, config=config, log_path=args.log, operator_token=args.token,
-                         insecure=args.insecure)
+                         insecure=args.insecure, sensing=args.sensing)
     except (ValueError, FileNotFoundError) as err:
         print(f"activetrack demo: {err}", file=sys.stderr)
         return 2

@@ -84,7 +84,10 @@ def load_cycles(run: Any) -> list[ReplayCycle]:
         g = truths.get(s.cycle)
         if g is not None:
             data = {k: (np.asarray(v, np.float64) if isinstance(v, list) else v) for k, v in dict(g.data).items()}
+            data.pop("target_position_odom", None)
+            odom = g.target_position_odom  # the logged one, or the map position for a log that has none
             truth = SimpleNamespace(target_position=None if g.target_position is None else np.asarray(g.target_position),
+                                    target_position_odom=None if odom is None else np.asarray(odom),
                                     target_visible=g.target_visible, **data)
         out.append(ReplayCycle(snap, frame, truth))
     return out

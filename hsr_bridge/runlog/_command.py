@@ -23,8 +23,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="activetrack metrics", description=main.__doc__)
     parser.add_argument("run", type=Path, help="run log (.mcap) written by the agent")
     parser.add_argument("--relocation-distance", type=float, default=None,
-                        help="metres; default: the logged config's agent.relocation_distance")
-    parser.add_argument("--min-loss-s", type=float, default=None, help="shorter detection gaps are not losses")
+                        help="metres; default: tracker.metrics.RELOCATION_DISTANCE_M")
+    parser.add_argument("--min-loss-s", type=float, default=None,
+                        help="seconds; shorter losses are not loss events; default: tracker.metrics.MIN_LOSS_S")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
@@ -46,7 +47,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for k, v in m.success_by_action.items():
         print(f"      {k:<12} {v:.3f}")
     tv = "" if m.true_visible_ratio is None else f"  (target truly visible {m.true_visible_ratio:.3f})"
-    print(f"TR  tracking ratio    {m.tracking_ratio:.3f}{tv}")
+    print(f"TR  tracking ratio    {_fmt(m.tracking_ratio)}{tv}")
+    print(f"    believed Visible  {_fmt(m.believed_visible_ratio)}")
     print(f"ART restoring time    {_fmt(m.art_s, ' s', 2)}")
     for k, v in m.art_by_action.items():
         print(f"      {k:<12} {v:.2f} s")

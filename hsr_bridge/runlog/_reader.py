@@ -12,7 +12,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from tracker.config import TrackerConfig
-from tracker.metrics import CycleRecord, Metrics, compute_metrics
+from tracker.metrics import MIN_LOSS_S, RELOCATION_DISTANCE_M, CycleRecord, Metrics, compute_metrics
 from tracker.types import Command, Detection
 
 from ._format import TOPICS, array_from_json, command_from_json, detection_from_json, occluder_from_json
@@ -87,6 +87,17 @@ class GroundTruthRecord:
     data: dict
     """The truth's other fields (people, boxes, status...) as JSON values."""
 
+    @property
+    def target_position_odom(self) -> np.ndarray | None:
+        """(3,) true target centre in the tracker's odometry frame, as logged in ``data``.
+
+        A log without it (an older one, or one whose truth had no such field, like the fake HSR's)
+        gives :attr:`target_position`: odometry taken as exact.
+        """
+        if "target_position_odom" not in self.data:
+            return self.target_position
+        return array_from_json(self.data["target_position_odom"], 3)
+
 
 @dataclass(frozen=True)
 class ParticleRecord:
@@ -118,11 +129,11 @@ class RunRecord:
 
     @property
     def config(self) -> TrackerConfig | None:
-        """The logged configuration, if the writer was given one."""
+        """The logged configuration, if the writer was given one (keys of earlier versions migrated)."""
         text = self.metadata.get("config")
         if not text:
             return None
-        return TrackerConfig.from_dict(json.loads(text))
+        return TrackerConfig.from_dict(TrackerConfig.migrate(json.loads(text)))
 
 
 def _snapshot_from(d: Mapping) -> SnapshotRecord:
@@ -249,9 +260,7 @@ def records_for_metrics(run: RunRecord) -> list[CycleRecord]:
 
 
 def metrics_of_run(run: RunRecord, *, relocation_distance: float | None = None, min_loss_s: float | None = None) -> Metrics:
-    """SR/TR/ART/FT of a logged run; the relocation distance defaults to the logged configuration's."""
-    if relocation_distance is None:
-        cfg = run.config or TrackerConfig()
-        relocation_distance = cfg.agent.relocation_distance
-    kwargs = {} if min_loss_s is None else {"min_loss_s": min_loss_s}
-    return compute_metrics(records_for_metrics(run), relocation_distance=relocation_distance, **kwargs)
+    """SR/TR/ART/FT of a logged run, by the constants of :mod:`tracker.metrics` where not overridden."""
+    distance = RELOCATION_DISTANCE_M if relocation_distance is None else relocation_distance
+    return compute_metrics(records_for_metrics(run), relocation_distance=distance,
+                           min_loss_s=MIN_LOSS_S if min_loss_s is None else min_loss_s)

@@ -74,8 +74,7 @@ class RunLogWriter:
     Args:
         path: the ``.mcap`` file to create (overwritten).
         include_images: also write the frames' depth (``32FC1``) and RGB (``rgb8``) images.
-        config: the run's configuration, stored in the ``activetrack`` metadata record (the
-            metrics command reads ``agent.relocation_distance`` from it).
+        config: the run's configuration, stored in the ``activetrack`` metadata record.
         metadata: further string key/values for that record (scenario, seed, method...).
         options: flush interval, particle decimation, compression.
     """

@@ -10,7 +10,7 @@ or beyond range cost nothing. The floor (z = 0) is a closed-form plane hit.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -39,6 +39,9 @@ class RenderResult:
             (within d_max): the denominator of the visible fraction.
         rects: instance id -> (v0, v1, u0, u1) pixel rectangle that bounds its projection.
         hit_t: (H, W) float64 nearest hit (inf = none), before range cuts.
+        extents: instance id -> (u_lo, u_hi, v_lo, v_hi) projection of its bounding box in pixel
+            coordinates, not clipped to the image (for the share of an object inside the image);
+            the same instances as ``rects``.
     """
 
     depth: np.ndarray
@@ -47,6 +50,7 @@ class RenderResult:
     projected: np.ndarray
     rects: dict[int, tuple[int, int, int, int]]
     hit_t: np.ndarray
+    extents: dict[int, tuple[float, float, float, float]] = field(default_factory=dict)
 
 
 class DepthCamera:
@@ -72,8 +76,9 @@ class DepthCamera:
         d = self._rays_cam @ np.asarray(pose)[:3, :3].T
         return d[:, 0].reshape(h, w), d[:, 1].reshape(h, w), d[:, 2].reshape(h, w)
 
-    def _rects(self, pose: np.ndarray, lowers: np.ndarray, uppers: np.ndarray) -> np.ndarray:
-        """(K, 4) pixel rectangles (v0, v1, u0, u1) bounding the primitives' boxes; empty = culled."""
+    def _rects(self, pose: np.ndarray, lowers: np.ndarray, uppers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(K, 4) pixel rectangles (v0, v1, u0, u1) bounding the primitives' boxes (empty = culled),
+        and (K, 4) the unclipped extents (u_lo, u_hi, v_lo, v_hi) in pixel coordinates."""
         k = lowers.shape[0]
         intr = self.intrinsics
         corners = lowers[:, None, :] + _CORNER_BITS[None] * (uppers - lowers)[:, None, :]  # (K, 8, 3)
@@ -105,7 +110,7 @@ class DepthCamera:
         out[:, 3] = np.clip(np.floor(u_hi) + 2, 0, intr.width)
         culled = ~valid.any(axis=1) | (z.min(axis=1) > self.d_max)
         out[culled] = 0
-        return out
+        return out, np.stack([u_lo, u_hi, v_lo, v_hi], axis=1)
 
     def render(self, pose: np.ndarray, primitives: list[tuple[int, Primitive]], num_ids: int, *,
                colors: np.ndarray | None = None, rgb: bool = False) -> RenderResult:
@@ -135,11 +140,12 @@ class DepthCamera:
         prim_rects: list[tuple[int, int, int, int]] = []
         projected = np.zeros(num_ids, dtype=np.int64)
         rects: dict[int, tuple[int, int, int, int]] = {}
+        extents: dict[int, tuple[float, float, float, float]] = {}
         if primitives:
             boxes = [aabb(p) for _, p in primitives]
             lowers = np.array([b[0] for b in boxes])
             uppers = np.array([b[1] for b in boxes])
-            rect_arr = self._rects(pose, lowers, uppers)
+            rect_arr, extent_arr = self._rects(pose, lowers, uppers)
             for k, (iid, prim) in enumerate(primitives):
                 v0, v1, u0, u1 = (int(x) for x in rect_arr[k])
                 if v1 <= v0 or u1 <= u0:
@@ -159,13 +165,16 @@ class DepthCamera:
                     prim_rects.append((k, v0, v1, u0, u1))
                 r = rects.get(iid)
                 rects[iid] = (v0, v1, u0, u1) if r is None else (min(r[0], v0), max(r[1], v1), min(r[2], u0), max(r[3], u1))
+                e, x = extents.get(iid), tuple(float(c) for c in extent_arr[k])
+                extents[iid] = x if e is None else (min(e[0], x[0]), max(e[1], x[1]), min(e[2], x[2]), max(e[3], x[3]))
         labels[hit_t > self.d_max] = NO_HIT_ID
         depth = hit_t.astype(np.float32)
         depth[(hit_t < self.d_min) | (hit_t > self.d_max)] = np.nan
         image = None
         if rgb:
             image = self._shade(o, (dx, dy, dz), hit_t, labels, prim_index, prim_rects, primitives, colors)
-        return RenderResult(depth=depth, labels=labels, rgb=image, projected=projected, rects=rects, hit_t=hit_t)
+        return RenderResult(depth=depth, labels=labels, rgb=image, projected=projected, rects=rects, hit_t=hit_t,
+                            extents=extents)
 
     def _shade(self, o, d, hit_t, labels, prim_index, prim_rects, primitives, colors) -> np.ndarray:
         """Flat colour per instance times a Lambert-like factor 0.35 + 0.65 |n . view|; fog with depth."""

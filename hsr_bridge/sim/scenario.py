@@ -6,7 +6,8 @@ truly seen the target for N s", with an optional maximum wait) and an action (``
 carry the target away, slide a box between robot and target, whisk the target around the
 robot, ...). Numbers may be randomised with ``{ uniform = [lo, hi] }`` or ``{ choice = [...] }``;
 they are drawn from the simulator's seeded generator when the event fires. A ``[mixed]``
-section instead draws an endless random sequence of disturbances.
+section instead draws an endless random sequence of disturbances. A ``[sensing]`` table picks
+the sensing profile and overrides its parameters (:mod:`.sensing`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from .files import RandomValue, SimulationFileError, TableReader, read_toml, resolve_asset
+from .sensing import SensingSpec
 from .world import World, load_world
 
 __all__ = [
@@ -112,7 +114,7 @@ class Scenario:
         start: start-state randomisation.
         events: scripted events.
         mixed: random disturbance generator, or None.
-        point_noise_std: std (m) of detection point noise; None = detector default (0.02 m).
+        sensing: the ``[sensing]`` table (profile and overrides), or None (the simulator's default).
         source: the file it came from.
     """
 
@@ -123,7 +125,7 @@ class Scenario:
     start: StartSpec = field(default_factory=StartSpec)
     events: tuple[EventSpec, ...] = ()
     mixed: MixedSpec | None = None
-    point_noise_std: float | None = None
+    sensing: SensingSpec | None = None
     source: Path | None = None
 
     @classmethod
@@ -215,7 +217,14 @@ def _parse_scenario(path: Path, data: dict) -> Scenario:
         top.fail("world", f"cannot load world {world_name!r}: {err}")
     duration = top.duration("duration_s")
     description = top.string("description", "")
-    noise = top.number("point_noise_std", None, min=0.0) if top.has("point_noise_std") else top.raw("point_noise_std", None)
+    sensing = None
+    if top.has("sensing"):
+        try:
+            sensing = SensingSpec.from_table(top.raw("sensing"))
+        except ValueError as err:
+            raise SimulationFileError(f"{path.name}: {err}") from None
+    else:
+        top.raw("sensing", None)
 
     st = top.table("start", {})
     start = StartSpec(
@@ -258,7 +267,7 @@ def _parse_scenario(path: Path, data: dict) -> Scenario:
         mt.finish()
     top.finish()
     return Scenario(name=name, world=world_name, duration_s=duration, description=description, start=start,
-                    events=tuple(events), mixed=mixed, point_noise_std=noise, source=path)
+                    events=tuple(events), mixed=mixed, sensing=sensing, source=path)
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -3,17 +3,21 @@
 A fixed-step clock advances physics at the camera rate (``config.camera.frame_rate``, 30 Hz by
 default); each :meth:`SimulatedHSR.observe` advances one perception period
 (``1 / config.camera.perception_rate``), then renders depth + labels (+ RGB) at
-``config.camera.width x height`` and runs the detector simulation on the label image. It runs
-as fast as it can, or at wall-clock pace times :attr:`SimulatedHSR.speed` when ``realtime``.
-One seed reproduces a run bit for bit: the scenario, the start state and the detector each
-draw from their own stream of ``numpy.random.SeedSequence(seed)``.
+``config.camera.width x height`` from the true configuration and passes the render through the
+robot's sensors (:mod:`.sensors`: depth noise, the detector, odometry, head encoders) as the
+sensing profile (:mod:`.sensing`; ``"realistic"`` by default) says. From the tracker's
+configuration the simulator reads only the robot's physical facts: ``limits``, ``head`` and the
+camera's rates and resolution, never its sensor model. It runs as fast as it can, or at
+wall-clock pace times :attr:`SimulatedHSR.speed` when ``realtime``. One seed reproduces a run
+bit for bit: the scenario, the start state and every noise source draw from their own stream of
+``numpy.random.SeedSequence(seed)`` (:data:`.sensing.STREAMS`).
 """
 
 from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -23,11 +27,14 @@ from tracker.kinematics import camera_pose, look_at_angles
 from tracker.types import CameraIntrinsics, Command, Frame, RobotConfiguration
 
 from .camera import DepthCamera, RenderResult
-from .detector import DetectorParams, InstanceVisibility, detect, visibility
+from .detector import InstanceVisibility, TruthVisibility, visibility
 from .events import Director, hand_position
 from .geometry import aabb, ray_primitive
+from .odometry import odom_from_map
 from .robot_model import HSRModel, HSRModelParams
 from .scenario import Scenario, check_scenario_world, load_scenario
+from .sensing import SensingParams, resolve_sensing, stream
+from .sensors import SensorSuite
 from .world import BASE_BLOCK_HEIGHT, SceneState, World, load_world
 
 __all__ = ["TargetStatus", "SimGroundTruth", "SimParams", "SimulatedHSR"]
@@ -41,10 +48,17 @@ class SimGroundTruth:
 
     Attributes:
         t: simulation time (s).
-        q: robot configuration.
-        target_position: (3,) centre of the target.
-        target_visible: enough unoccluded target pixels in the current image (the detector's
-            visibility thresholds, without its random misses).
+        q: the robot's true configuration (as before the sensing profiles; equal to ``q_true``;
+            the configuration the robot believes it is in is the frame's ``q``).
+        q_true: the robot's true configuration, in ``map``.
+        target_position: (3,) true centre of the target, in ``map``.
+        target_position_odom: (3,) the same point in the frame the robot believes it is in (its
+            odometry frame): the world position mapped through the believed base pose times the
+            inverse true one; equal to ``target_position`` with exact odometry.
+        target_velocity: (3,) the target's velocity (m/s, ``map``) over the last physics step.
+        target_visible: enough unoccluded target pixels in the current image
+            (:class:`~hsr_bridge.sim.detector.TruthVisibility`, whatever the sensing profile; no
+            random misses).
         target_status: "hidden" (removed by the script) > "carried" (by a person or a hand) >
             "visible" > "out_of_fov" (not in the image / beyond range even unoccluded) > "occluded".
         carried_by: index of the person carrying the target, or None.
@@ -55,7 +69,10 @@ class SimGroundTruth:
 
     t: float
     q: RobotConfiguration
+    q_true: RobotConfiguration
     target_position: np.ndarray
+    target_position_odom: np.ndarray
+    target_velocity: np.ndarray
     target_visible: bool
     target_status: TargetStatus
     carried_by: int | None
@@ -66,7 +83,7 @@ class SimGroundTruth:
 
 @dataclass(frozen=True)
 class SimParams:
-    """Simulator parameters not in :class:`TrackerConfig`.
+    """Simulator parameters not in :class:`TrackerConfig` and not sensing (see :mod:`.sensing`).
 
     Attributes:
         scan_beams: beams of the simulated base laser (0 = no scan in frames).
@@ -74,6 +91,7 @@ class SimParams:
         scan_range: maximum laser range (m).
         scan_height: laser height above the floor (m).
         scan_offset_x: laser position ahead of the base centre (m).
+        truth_visibility: the ground truth's rule for "the target is visible".
     """
 
     scan_beams: int = 121
@@ -81,6 +99,7 @@ class SimParams:
     scan_range: float = 10.0
     scan_height: float = 0.2
     scan_offset_x: float = 0.17
+    truth_visibility: TruthVisibility = field(default_factory=TruthVisibility)
 
 
 class SimulatedHSR:
@@ -89,15 +108,20 @@ class SimulatedHSR:
     Args:
         world: a World, a world name/path, or None to use the scenario's world.
         scenario: a Scenario, a scenario name/path, or None for a static world.
-        config: the tracker configuration (camera, sensor, limits, head chain).
+        config: the tracker configuration; only the robot's facts are read (``camera`` rates and
+            resolution, ``limits``, ``head``), never its sensor model.
         seed: reproduces the run.
         realtime: pace ``observe`` to wall-clock time times :attr:`speed`.
         render_rgb: also render RGB into frames.
-        detector: detector simulation parameters (the scenario's ``point_noise_std`` overrides).
+        sensing: the sensing profile: None (the scenario's ``[sensing]``, else ``"realistic"``),
+            ``"realistic"`` or ``"ideal"`` (that profile; the scenario's overrides apply when it
+            names the same profile), or a :class:`~hsr_bridge.sim.sensing.SensingParams`.
         model: base model parameters (timeout, footprint).
-        params: laser parameters.
+        params: laser parameters and the ground truth's visibility rule.
 
     Attributes:
+        sensing: the resolved sensing profile.
+        sensors: this run's sensors (odometry, encoders, detector state); rebuilt by :meth:`reset`.
         speed: realtime pace factor (1, 2, 5 or ``inf``); settable.
         paused: while True, ``observe`` returns None without advancing; settable.
         time: simulation time (s).
@@ -105,7 +129,7 @@ class SimulatedHSR:
     """
 
     def __init__(self, world: World | str | None, scenario: Scenario | str | None, config: TrackerConfig | None = None, *,
-                 seed: int, realtime: bool = False, render_rgb: bool = False, detector: DetectorParams | None = None,
+                 seed: int, realtime: bool = False, render_rgb: bool = False, sensing: str | SensingParams | None = None,
                  model: HSRModelParams | None = None, params: SimParams | None = None):
         if isinstance(scenario, str):
             scenario = load_scenario(scenario)
@@ -117,16 +141,13 @@ class SimulatedHSR:
         self.scenario: Scenario = scenario if scenario is not None else Scenario.empty(world.name)
         check_scenario_world(self.scenario, world)
         self.config = config or TrackerConfig()
-        cam = self.config.camera
-        self.intrinsics = CameraIntrinsics.from_fov(cam.width, cam.height, self.config.sensor.fov_horizontal_deg,
-                                                    self.config.sensor.fov_vertical_deg)
-        self.camera = DepthCamera(self.intrinsics, d_min=self.config.sensor.d_min, d_max=self.config.sensor.d_max)
-        det = detector or DetectorParams()
-        if self.scenario.point_noise_std is not None and detector is None:
-            det = replace(det, point_noise_std=self.scenario.point_noise_std)
-        self.detector_params = det
+        self.sensing: SensingParams = resolve_sensing(sensing, self.scenario.sensing)
+        cam, optics = self.config.camera, self.sensing.camera
+        self.intrinsics = CameraIntrinsics.from_fov(cam.width, cam.height, optics.fov_horizontal_deg, optics.fov_vertical_deg)
+        self.camera = DepthCamera(self.intrinsics, d_min=optics.depth_min_m, d_max=optics.image_range_m)
         self.model_params = model or HSRModelParams()
         self.params = params or SimParams()
+        self.truth_visibility = self.params.truth_visibility
         self.render_rgb = render_rgb
         self.realtime = realtime
         self.dt = 1.0 / cam.frame_rate
@@ -144,11 +165,8 @@ class SimulatedHSR:
         """Back to the start state; ``seed`` (default: the current one) redraws randomisation."""
         if seed is not None:
             self.seed = int(seed)
-        ss = np.random.SeedSequence(self.seed)
-        start_ss, scen_ss, det_ss = ss.spawn(3)
-        start_rng = np.random.default_rng(start_ss)
-        self.scenario_rng = np.random.default_rng(scen_ss)
-        self.detector_rng = np.random.default_rng(det_ss)
+        start_rng = stream(self.seed, "start")
+        self.scenario_rng = stream(self.seed, "scenario")
         self._steps = 0
         self.time = 0.0
         self.events_log: list[tuple[float, str]] = []
@@ -167,6 +185,8 @@ class SimulatedHSR:
         if self.world.look_at_target:
             q[3:5] = look_at_angles(q, self.state.target_center, self.config.head)
         self.robot = HSRModel(self.config.limits, RobotConfiguration.from_array(q), self.model_params)
+        self.sensors = SensorSuite(self.sensing, self.world, self.intrinsics, self.config.head, seed=self.seed, start=self.robot.q)
+        self._target_velocity = np.zeros(3)
         self.director = Director(self.scenario, self)
         self._visible_since: float | None = None
         self._wall_anchor = (_time.monotonic(), self.time)
@@ -212,7 +232,13 @@ class SimulatedHSR:
 
     # -- Robot protocol ------------------------------------------------------------------------
     def command(self, command: Command) -> None:
-        """Store a command; the model applies limits and the 0.5 s base timeout."""
+        """Store a command; the model applies limits and the 0.5 s base timeout.
+
+        Head goals are joint readings: the head settles where its encoders read the goal.
+        """
+        pan, tilt = self.sensors.joint_goal(command.pan, command.tilt)
+        if (pan, tilt) != (command.pan, command.tilt):
+            command = replace(command, pan=pan, tilt=tilt)
         self.robot.set_command(command, self.time)
 
     def observe(self) -> Frame | None:
@@ -238,11 +264,15 @@ class SimulatedHSR:
 
     def step_physics(self) -> None:
         """One fixed physics step of dt = 1 / frame_rate."""
+        target_before = self.state.target_center.copy()
         self.director.step(self.tracking_duration())
         if self.carrier is not None and self.carrier >= 0:
             self.state.target_center = hand_position(self.world, self.state, self.carrier)
+        self._target_velocity = (self.state.target_center - target_before) / self.dt
         rects, circles = self._obstacles()
+        base_before = self.robot.q[:3].copy()
         self.robot.step(self.dt, self.time, rects, circles)
+        self.sensors.base_moved(base_before, self.robot.q[:3])
         self._steps += 1
         self.time = self._steps / self.config.camera.frame_rate
 
@@ -284,19 +314,17 @@ class SimulatedHSR:
         self._last_render = r
         vis = visibility(r, self.world.target_id) if self.state.target_present else InstanceVisibility(0, 0)
         self._target_vis = vis
-        visible = vis.is_visible(self.detector_params)
+        visible = vis.is_visible(self.truth_visibility)
         if visible:
             if self._visible_since is None:
                 self._visible_since = self.time
         else:
             self._visible_since = None
-        dets = ()
+        m = self.sensors.measure(r, q, detect_objects=detect_objects)
         if detect_objects:
-            dets = tuple(detect(r, self.world.instances, pose, self.intrinsics, self.config.sensor,
-                                self.detector_params, self.detector_rng))
             self.frames += 1
-        frame = Frame(t=self.time, q=RobotConfiguration.from_array(q), intrinsics=self.intrinsics, detections=dets,
-                      depth=r.depth, rgb=r.rgb, scan=self.scan() if self.params.scan_beams > 0 else None)
+        frame = Frame(t=self.time, q=RobotConfiguration.from_array(m.q), intrinsics=self.intrinsics, detections=m.detections,
+                      depth=m.depth, rgb=r.rgb, scan=self.scan() if self.params.scan_beams > 0 else None)
         self.last_frame = frame
         return frame
 
@@ -321,7 +349,7 @@ class SimulatedHSR:
     def ground_truth(self) -> SimGroundTruth:
         """The true state at the last rendered frame (see :class:`SimGroundTruth`)."""
         vis = self._target_vis
-        visible = vis.is_visible(self.detector_params)
+        visible = vis.is_visible(self.truth_visibility)
         status: TargetStatus
         if not self.state.target_present:
             status = "hidden"
@@ -329,15 +357,20 @@ class SimulatedHSR:
             status = "carried"
         elif visible:
             status = "visible"
-        elif vis.projected_pixels < self.detector_params.min_visible_pixels:
+        elif vis.projected_pixels < self.truth_visibility.min_visible_pixels:
             status = "out_of_fov"
         else:
             status = "occluded"
         people = np.column_stack([self.state.people_xy, np.zeros(len(self.state.people_xy))]) if len(self.state.people_xy) else np.zeros((0, 3))
+        to_odom = odom_from_map(self.robot.q[:3], self.sensors.believed_base)
+        target = self.state.target_center.copy()
         return SimGroundTruth(
             t=self.time,
             q=self.robot.configuration,
-            target_position=self.state.target_center.copy(),
+            q_true=self.robot.configuration,
+            target_position=target,
+            target_position_odom=to_odom[:3, :3] @ target + to_odom[:3, 3],
+            target_velocity=self._target_velocity.copy(),
             target_visible=bool(visible),
             target_status=status,
             carried_by=self.carrier if (self.carrier is not None and self.carrier >= 0) else None,

@@ -12,6 +12,10 @@ Instance ids (the values of the label image):
 * 1: the floor
 * 2 .. 1+S: static objects (room walls first, then ``[[static]]`` entries in file order)
 * then one id per movable box, then the target, then one id per person (body and head share it)
+* then one id per look-alike (a distractor that a detector may take for the target)
+
+Every object has a ``surface`` (``"matte"``, ``"dark"`` or ``"shiny"``) that the depth camera's
+dropout model reads (:mod:`.depth_noise`).
 
 :attr:`World.instances` lists them with their name, kind and detector label.
 """
@@ -36,6 +40,9 @@ __all__ = [
     "MovableBox",
     "TargetSpec",
     "PersonSpec",
+    "Lookalike",
+    "Surface",
+    "SURFACES",
     "SceneState",
     "World",
     "load_world",
@@ -46,9 +53,14 @@ __all__ = [
 NO_HIT_ID = 0
 FLOOR_ID = 1
 
-InstanceKind = Literal["floor", "static", "movable", "target", "person"]
+InstanceKind = Literal["floor", "static", "movable", "target", "person", "lookalike"]
 
-_KIND_LABEL: dict[str, str | None] = {"floor": None, "static": None, "movable": "object", "target": "target", "person": "person"}
+Surface = Literal["matte", "dark", "shiny"]
+SURFACES: tuple[str, ...] = ("matte", "dark", "shiny")
+"""Surface kinds: matte returns depth; dark (IR-absorbing) and shiny (specular) surfaces lose pixels."""
+
+_KIND_LABEL: dict[str, str | None] = {"floor": None, "static": None, "movable": "object", "target": "target", "person": "person",
+                                      "lookalike": "object"}
 _DEFAULT_COLORS = {
     "floor": (150, 150, 140),
     "wall": (205, 200, 190),
@@ -56,7 +68,11 @@ _DEFAULT_COLORS = {
     "movable": (190, 140, 60),
     "target": (30, 140, 220),
     "person": (200, 80, 70),
+    "lookalike": (40, 130, 205),
 }
+
+_HEAD_CENTER_ABOVE_BODY = 0.9
+"""A person's head centre sits this many head radii above the body's top (the head overlaps the body)."""
 
 BASE_BLOCK_HEIGHT = 1.0
 """Objects whose bottom is below this height (m) block the base; higher ones (shelves) it passes under."""
@@ -64,13 +80,28 @@ BASE_BLOCK_HEIGHT = 1.0
 
 @dataclass(frozen=True)
 class Instance:
-    """One entry of the label image: id, name, kind, the detector label (None = never detected)."""
+    """One entry of the label image.
+
+    Attributes:
+        id: its value in the label image.
+        name: the world file's name.
+        kind: what it is.
+        label: the detector label it gets when detected and not confused (None = never detected).
+        color: RGB.
+        surface: depth-camera surface kind.
+        height: physical height (m) of the whole object (a detector's apparent size); 0 for
+            the floor and nothing.
+        similarity: how much a look-alike resembles the target, in [0, 1]; 0 for anything else.
+    """
 
     id: int
     name: str
     kind: InstanceKind
     label: str | None
     color: tuple[int, int, int]
+    surface: Surface = "matte"
+    height: float = 0.0
+    similarity: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -80,6 +111,7 @@ class StaticObject:
     name: str
     shape: Box | Cylinder
     color: tuple[int, int, int]
+    surface: Surface = "matte"
 
 
 @dataclass(frozen=True)
@@ -90,6 +122,23 @@ class MovableBox:
     center: tuple[float, float, float]
     size: tuple[float, float, float]
     color: tuple[int, int, int]
+    surface: Surface = "matte"
+
+
+@dataclass(frozen=True)
+class Lookalike:
+    """A static distractor that resembles the target (a second bottle of a similar colour).
+
+    The ideal detector never reports it; the realistic one reports it as ``"object"`` or, for a
+    share of the time that grows with ``similarity``, as ``"target"`` (see :mod:`.realistic_detector`).
+    """
+
+    name: str
+    shape: Box | Cylinder
+    color: tuple[int, int, int]
+    similarity: float = 1.0
+    """How much it resembles the target, in [0, 1] (scales the detector's confusion probability)."""
+    surface: Surface = "matte"
 
 
 @dataclass(frozen=True)
@@ -100,6 +149,7 @@ class TargetSpec:
     radius: float = 0.035
     height: float = 0.25
     color: tuple[int, int, int] = _DEFAULT_COLORS["target"]
+    surface: Surface = "matte"
 
 
 @dataclass(frozen=True)
@@ -115,11 +165,17 @@ class PersonSpec:
     speed: float = 0.8
     """Walking speed (m/s)."""
     color: tuple[int, int, int] = _DEFAULT_COLORS["person"]
+    surface: Surface = "matte"
+
+    @property
+    def height(self) -> float:
+        """Floor to the top of the head (m)."""
+        return self.body_height + (1.0 + _HEAD_CENTER_ABOVE_BODY) * self.head_radius
 
     def primitives(self, xy) -> tuple[Cylinder, Sphere]:
         x, y = float(xy[0]), float(xy[1])
         body = Cylinder((x, y, 0.5 * self.body_height), self.radius, self.body_height)
-        head = Sphere((x, y, self.body_height + 0.9 * self.head_radius), self.head_radius)
+        head = Sphere((x, y, self.body_height + _HEAD_CENTER_ABOVE_BODY * self.head_radius), self.head_radius)
         return body, head
 
 
@@ -158,6 +214,7 @@ class World:
         target: the tracked object.
         people: people (their start positions).
         robot_start: the robot's start configuration.
+        lookalikes: distractors that resemble the target.
         look_at_target: start with the head pointed at the target.
         floor_color: RGB of the floor.
         source: the file it came from, if any.
@@ -170,6 +227,7 @@ class World:
     target: TargetSpec
     people: tuple[PersonSpec, ...]
     robot_start: RobotConfiguration
+    lookalikes: tuple[Lookalike, ...] = ()
     look_at_target: bool = True
     floor_color: tuple[int, int, int] = _DEFAULT_COLORS["floor"]
     source: Path | None = None
@@ -178,12 +236,16 @@ class World:
     def __post_init__(self) -> None:
         inst = [Instance(NO_HIT_ID, "none", "floor", None, (0, 0, 0)), Instance(FLOOR_ID, "floor", "floor", None, self.floor_color)]
         for s in self.statics:
-            inst.append(Instance(len(inst), s.name, "static", None, s.color))
+            inst.append(Instance(len(inst), s.name, "static", None, s.color, s.surface, _shape_height(s.shape)))
         for m in self.movables:
-            inst.append(Instance(len(inst), m.name, "movable", _KIND_LABEL["movable"], m.color))
-        inst.append(Instance(len(inst), "target", "target", "target", self.target.color))
+            inst.append(Instance(len(inst), m.name, "movable", _KIND_LABEL["movable"], m.color, m.surface, float(m.size[2])))
+        t = self.target
+        inst.append(Instance(len(inst), "target", "target", "target", t.color, t.surface, float(t.height)))
         for p in self.people:
-            inst.append(Instance(len(inst), p.name, "person", "person", p.color))
+            inst.append(Instance(len(inst), p.name, "person", "person", p.color, p.surface, p.height))
+        for a in self.lookalikes:
+            inst.append(Instance(len(inst), a.name, "lookalike", _KIND_LABEL["lookalike"], a.color, a.surface,
+                                 _shape_height(a.shape), float(a.similarity)))
         object.__setattr__(self, "instances", tuple(inst))
 
     # -- ids -----------------------------------------------------------------------------------
@@ -198,6 +260,10 @@ class World:
     @property
     def first_person_id(self) -> int:
         return self.target_id + 1
+
+    @property
+    def first_lookalike_id(self) -> int:
+        return self.first_person_id + len(self.people)
 
     @property
     def num_ids(self) -> int:
@@ -226,7 +292,9 @@ class World:
         )
 
     def static_primitives(self) -> list[tuple[int, Primitive]]:
-        return [(2 + i, s.shape) for i, s in enumerate(self.statics)]
+        """Walls, furniture and look-alikes: everything that never moves."""
+        out: list[tuple[int, Primitive]] = [(2 + i, s.shape) for i, s in enumerate(self.statics)]
+        return out + [(self.first_lookalike_id + i, a.shape) for i, a in enumerate(self.lookalikes)]
 
     def dynamic_primitives(self, state: SceneState) -> list[tuple[int, Primitive]]:
         out: list[tuple[int, Primitive]] = []
@@ -247,7 +315,8 @@ class World:
 
     def meshes(self, state: SceneState | None = None) -> list[tuple[str, object, tuple[int, int, int]]]:
         """(name, trimesh.Trimesh, rgb) per instance, built from :meth:`primitives` (same source
-        as the ray caster). Names: ``floor``, ``static/<n>``, ``movable/<n>``, ``target``, ``person/<n>``.
+        as the ray caster). Names: ``floor``, ``static/<n>``, ``movable/<n>``, ``target``, ``person/<n>``,
+        ``lookalike/<n>``.
         """
         import trimesh
 
@@ -260,14 +329,15 @@ class World:
             by_id.setdefault(iid, []).append(primitive_mesh(prim))
         for iid, meshes in by_id.items():
             inst = self.instances[iid]
-            prefix = {"static": "static/", "movable": "movable/", "person": "person/", "target": ""}[inst.kind]
+            prefix = {"static": "static/", "movable": "movable/", "person": "person/", "target": "",
+                      "lookalike": "lookalike/"}[inst.kind]
             mesh = meshes[0] if len(meshes) == 1 else trimesh.util.concatenate(meshes)
             out.append((f"{prefix}{inst.name}", mesh, inst.color))
         return out
 
     def world_map(self) -> WorldMap:
         """What the tracker may know: the floor bounds and the static obstacles as boxes
-        (cylinders as their bounding boxes)."""
+        (cylinders as their bounding boxes); look-alikes are not on the map."""
         obstacles = []
         for s in self.statics:
             lo, hi = aabb(s.shape)
@@ -275,14 +345,14 @@ class World:
         return WorldMap(bounds=self.bounds, obstacles=tuple(obstacles))
 
     def static_footprints(self, *, max_bottom: float = BASE_BLOCK_HEIGHT) -> tuple[np.ndarray, np.ndarray]:
-        """2D obstacles of the static world: (R, 4) rectangles and (C, 3) circles."""
+        """2D obstacles of the static world (furniture and look-alikes): (R, 4) rectangles and (C, 3) circles."""
         rects, circles = [], []
-        for s in self.statics:
-            lo, hi = aabb(s.shape)
+        for shape in [s.shape for s in self.statics] + [a.shape for a in self.lookalikes]:
+            lo, hi = aabb(shape)
             if lo[2] >= max_bottom:
                 continue
-            if isinstance(s.shape, Cylinder):
-                circles.append((s.shape.center[0], s.shape.center[1], s.shape.radius))
+            if isinstance(shape, Cylinder):
+                circles.append((shape.center[0], shape.center[1], shape.radius))
             else:
                 rects.append((lo[0], hi[0], lo[1], hi[1]))
         return np.array(rects, dtype=np.float64).reshape(-1, 4), np.array(circles, dtype=np.float64).reshape(-1, 3)
@@ -336,6 +406,11 @@ class World:
         return replace(self, robot_start=q)
 
 
+def _shape_height(shape: Primitive) -> float:
+    lo, hi = aabb(shape)
+    return float(hi[2] - lo[2])
+
+
 # ---------------------------------------------------------------------------------------------
 # Loading
 
@@ -371,27 +446,35 @@ def _parse_world(path: Path, data: dict) -> World:
     room.finish()
 
     names: set[str] = {s.name for s in statics}
-    for t in top.tables("static", []):
-        shape_kind = t.string("shape", choices=("box", "cylinder"))
+
+    def unique_name(t: TableReader) -> str:
         nm = t.string("name")
         if nm in names:
             t.fail("name", f"duplicate name {nm!r}")
         names.add(nm)
+        return nm
+
+    def shape_of(t: TableReader, default: str | None = None) -> Box | Cylinder:
+        shapes = ("box", "cylinder")
+        shape_kind = t.string("shape", choices=shapes) if default is None else t.string("shape", default, choices=shapes)
         center = t.vector("center", 3)
         if shape_kind == "box":
-            shape: Box | Cylinder = Box(center, t.vector("size", 3, positive=True))
-        else:
-            shape = Cylinder(center, t.number("radius", positive=True), t.number("height", positive=True))
-        statics.append(StaticObject(nm, shape, t.color("color", _DEFAULT_COLORS["static"])))
+            return Box(center, t.vector("size", 3, positive=True))
+        return Cylinder(center, t.number("radius", positive=True), t.number("height", positive=True))
+
+    def surface_of(t: TableReader) -> Surface:
+        return t.string("surface", "matte", choices=SURFACES)  # type: ignore[return-value]
+
+    for t in top.tables("static", []):
+        nm = unique_name(t)
+        statics.append(StaticObject(nm, shape_of(t), t.color("color", _DEFAULT_COLORS["static"]), surface_of(t)))
         t.finish()
 
     movables: list[MovableBox] = []
     for t in top.tables("movable", []):
-        nm = t.string("name")
-        if nm in names:
-            t.fail("name", f"duplicate name {nm!r}")
-        names.add(nm)
-        movables.append(MovableBox(nm, t.vector("center", 3), t.vector("size", 3, positive=True), t.color("color", _DEFAULT_COLORS["movable"])))
+        nm = unique_name(t)
+        movables.append(MovableBox(nm, t.vector("center", 3), t.vector("size", 3, positive=True),
+                                   t.color("color", _DEFAULT_COLORS["movable"]), surface_of(t)))
         t.finish()
 
     tt = top.table("target")
@@ -400,15 +483,13 @@ def _parse_world(path: Path, data: dict) -> World:
         radius=tt.number("radius", 0.035, positive=True),
         height=tt.number("height", 0.25, positive=True),
         color=tt.color("color", _DEFAULT_COLORS["target"]),
+        surface=surface_of(tt),
     )
     tt.finish()
 
     people: list[PersonSpec] = []
     for t in top.tables("people", []):
-        nm = t.string("name")
-        if nm in names:
-            t.fail("name", f"duplicate name {nm!r}")
-        names.add(nm)
+        nm = unique_name(t)
         people.append(PersonSpec(
             name=nm,
             position=t.vector("position", 2),
@@ -418,7 +499,15 @@ def _parse_world(path: Path, data: dict) -> World:
             head_radius=t.number("head_radius", 0.11, positive=True),
             speed=t.number("speed", 0.8, positive=True),
             color=t.color("color", _DEFAULT_COLORS["person"]),
+            surface=surface_of(t),
         ))
+        t.finish()
+
+    lookalikes: list[Lookalike] = []
+    for t in top.tables("lookalikes", []):
+        nm = unique_name(t)
+        lookalikes.append(Lookalike(nm, shape_of(t, "cylinder"), t.color("color", _DEFAULT_COLORS["lookalike"]),
+                                    similarity=t.number("similarity", 1.0, min=0.0, max=1.0), surface=surface_of(t)))
         t.finish()
 
     rt = top.table("robot")
@@ -433,7 +522,7 @@ def _parse_world(path: Path, data: dict) -> World:
     rt.finish()
     top.finish()
     return World(name=name, bounds=bounds, statics=tuple(statics), movables=tuple(movables), target=target,
-                 people=tuple(people), robot_start=RobotConfiguration(*q), look_at_target=look,
+                 people=tuple(people), robot_start=RobotConfiguration(*q), lookalikes=tuple(lookalikes), look_at_target=look,
                  floor_color=floor_color, source=path)
 
 
