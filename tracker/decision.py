@@ -97,19 +97,19 @@ class DecisionPolicy(Protocol):
     """
 
     name: str
-    moves_base: bool
-    uses_context: bool
+    moves_base: bool = True
+    uses_context: bool = True
 
     def wants_replan(self, *, target_seen: bool, action: Action | None) -> bool:
-        """A replanning trigger of the policy's own, besides completion and context change."""
-        ...
+        """A replanning trigger of the policy's own, besides completion and context change (none by default)."""
+        return False
 
     def decide(self, inp: DecisionInput) -> Action | None:
         """The next high-level action, or None to hold still."""
         ...
 
 
-class PomdpPolicy:
+class PomdpPolicy(DecisionPolicy):
     """The context POMDP solved online (section 3.3): DESPOT (the paper's) or POMCP.
 
     Args:
@@ -118,16 +118,10 @@ class PomdpPolicy:
         solver: ``"despot"`` or ``"pomcp"``.
     """
 
-    moves_base = True
-    uses_context = True
-
     def __init__(self, config: TrackerConfig, rng: np.random.Generator, *, solver: Literal["despot", "pomcp"]) -> None:
         self.name = solver
         self.config = config
         self.planner = ContextPlanner(config, rng, method=solver)
-
-    def wants_replan(self, *, target_seen: bool, action: Action | None) -> bool:
-        return False
 
     def decide(self, inp: DecisionInput) -> Action:
         started = time.perf_counter()  # the planning budget covers the view selection too
@@ -150,12 +144,10 @@ class PomdpPolicy:
         return decision.action
 
 
-class GreedyPolicy:
+class GreedyPolicy(DecisionPolicy):
     """Track while the target is seen, otherwise move to the best view q* (eq. 21)."""
 
     name = "greedy"
-    moves_base = True
-    uses_context = True
 
     def wants_replan(self, *, target_seen: bool, action: Action | None) -> bool:
         return target_seen != (action == Action.TRACK)
@@ -167,15 +159,12 @@ class GreedyPolicy:
         return Action.ACTIVE_MOVE
 
 
-class PassivePolicy:
+class PassivePolicy(DecisionPolicy):
     """Head tracking only, with a constant-velocity motion model (the baseline of section 4)."""
 
     name = "passive"
     moves_base = False
     uses_context = False
-
-    def wants_replan(self, *, target_seen: bool, action: Action | None) -> bool:
-        return False
 
     def decide(self, inp: DecisionInput) -> Action:
         return Action.TRACK
@@ -189,15 +178,10 @@ _TABLE: dict[Context, Action | None] = {
 }
 
 
-class TablePolicy:
+class TablePolicy(DecisionPolicy):
     """The fixed context-to-action map the context POMDP would reduce to without its search."""
 
     name = "table"
-    moves_base = True
-    uses_context = True
-
-    def wants_replan(self, *, target_seen: bool, action: Action | None) -> bool:
-        return False
 
     def decide(self, inp: DecisionInput) -> Action | None:
         action = _TABLE[Context(int(np.argmax(inp.context_belief)))]
