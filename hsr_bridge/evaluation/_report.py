@@ -158,14 +158,15 @@ def _primary_lines(results: list[TrialResult]) -> list[str]:
               "|---|---|---|---|---|---|---|---|"]
     digits = {"tracking_ratio": 3, "ft_rmst": 0}
     for ((scenario, a, b, criterion), (iv, sd)), p in zip(found, adjusted):
-        mdd = minimum_detectable_difference(sd, iv.n, alpha=FAMILY_ALPHA / len(PRIMARY_COMPARISONS))
-        if p < FAMILY_ALPHA:
-            verdict = f"{a} {'better' if iv.estimate > 0 else 'worse'}"
-        else:
-            verdict = "no difference shown"
         dg = digits[criterion]
+        if sd == 0.0:  # every pair alike (e.g. no trial of either method failed before the cap)
+            detectable, verdict = "–", "uninformative: no pair differs"
+        else:
+            mdd = minimum_detectable_difference(sd, iv.n, alpha=FAMILY_ALPHA / len(PRIMARY_COMPARISONS))
+            detectable = f"{mdd:.{dg}f}"
+            verdict = f"{a} {'better' if iv.estimate > 0 else 'worse'}" if p < FAMILY_ALPHA else "no difference shown"
         lines.append(f"| {scenario} | {a} - {b} | {_LABEL[criterion]} | {_fmt(iv, dg).rsplit(' (n=', 1)[0]} | {iv.n} | "
-                     f"{p:.3g} | {mdd:.{dg}f} | {verdict} |")
+                     f"{p:.3g} | {detectable} | {verdict} |")
     lines.append("")
     held = [f"{a} {'beats' if iv.estimate > 0 else 'is worse than'} {b} on {_LABEL[c]} in {s} by {abs(iv.estimate):.3g}"
             for ((s, a, b, c), (iv, _)), p in zip(found, adjusted) if p < FAMILY_ALPHA]
