@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 
+from tracker._cli import CommandParser, positive_seconds, seed
 from tracker.config import TrackerConfig
 from tracker.decision import METHODS
 
@@ -13,15 +13,15 @@ from .sim import PROFILE_NAMES
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="activetrack sim", description=__doc__)
+    parser = CommandParser(prog="activetrack sim", description=__doc__)
     parser.add_argument("--scenario", default="occlusion", help="scenario name or file (assets/scenarios)")
-    parser.add_argument("--method", default="despot", choices=METHODS)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
-    parser.add_argument("--config", help="TOML configuration file")
+    parser.add_argument("--method", default="despot", choices=METHODS, help="decision method")
+    parser.add_argument("--seed", type=seed, default=0, help="seeds the simulator, the agent and the planner")
+    parser.add_argument("--duration", type=positive_seconds, help="simulated seconds (default: the scenario's)")
+    parser.add_argument("--config", help="TOML configuration file (default: paper defaults)")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
     parser.add_argument("--sensing", choices=PROFILE_NAMES, default=PROFILE_NAMES[0],
-                        help="simulated sensing: realistic (default) or ideal (the filter's own sensor model)")
+                        help="simulated sensing: realistic or ideal (the filter's own sensor model)")
     args = parser.parse_args(argv)
     config = TrackerConfig.load(args.config) if args.config else TrackerConfig()
     r = run_trial(args.scenario, args.method, args.seed, config=config, duration_s=args.duration, sensing=args.sensing)

@@ -1,9 +1,12 @@
 """Configuration: paper defaults, TOML round trip, and errors that name the key."""
 
+import dataclasses
+import inspect
 import math
 
 import pytest
 
+from tracker import config_cli
 from tracker.assets import asset_path
 from tracker.config import ConfigError, TrackerConfig
 
@@ -21,6 +24,74 @@ def test_defaults_are_the_papers_appendix_values():
 
 def test_shipped_default_file_equals_the_defaults():
     assert TrackerConfig.load(asset_path("config", "default.toml")) == TrackerConfig()
+
+
+def test_the_shipped_default_file_is_what_activetrack_config_prints(capsys):
+    assert config_cli.main([]) == 0
+    assert capsys.readouterr().out == asset_path("config", "default.toml").read_text()
+
+
+def test_every_field_has_a_docstring():
+    config = TrackerConfig()
+    for section in dataclasses.fields(config):
+        value = getattr(config, section.name)
+        docs = config_cli.field_docs(type(value))
+        assert [f.name for f in dataclasses.fields(value) if not docs.get(f.name)] == [], section.name
+
+
+def test_the_printed_configuration_loads_back_with_a_comment_above_every_key(tmp_path):
+    config = TrackerConfig()
+    text = config_cli.commented_toml(config)
+    (tmp_path / "c.toml").write_text(text)
+    assert TrackerConfig.load(tmp_path / "c.toml") == config
+    lines = text.splitlines()
+
+    def comments_above(i: int) -> list[str]:
+        block = []
+        for above in reversed(lines[:i]):
+            if not above.startswith("#"):
+                return block
+            block.insert(0, above[2:])
+        return block
+
+    def doc_lines(doc: str) -> list[str]:
+        return [d.rstrip() for d in inspect.cleandoc(doc).splitlines()]
+
+    keys = set()
+    for i, line in enumerate(lines):
+        if line.startswith("[") and line.endswith("]"):
+            section = line[1:-1]
+            cls = type(getattr(config, section))
+            assert comments_above(i) == doc_lines(cls.__doc__), section
+        elif " = " in line and not line.startswith(("#", " ")):
+            name, block = line.split(" = ")[0], comments_above(i)
+            doc = doc_lines(config_cli.field_docs(cls)[name])
+            assert block[:len(doc)] == doc and block[len(doc):] in ([], [block[-1]]), name  # then "Allowed: ..."
+            keys.add((section, name))
+    assert keys == {(s.name, f.name) for s in dataclasses.fields(config) for f in dataclasses.fields(getattr(config, s.name))}
+    assert "# Allowed: >= 1 and <= 10000000.\nnum_particles = 2000" in text
+    assert "# Allowed: residual or systematic.\nresampling = " in text
+
+
+@pytest.mark.parametrize("data, says", [
+    ({"sensor": {"d_min": 11.0}}, "config.sensor.d_min: 11.0 must be below d_max (10.0)"),
+    ({"sensor": {"d_min": 3.0, "d_max": 3.0}}, "config.sensor.d_min: 3.0 must be below d_max (3.0)"),
+    ({"limits": {"pan_min": 2.0}}, "config.limits.pan_min: 2.0 must be below pan_max (1.75)"),
+    ({"limits": {"tilt_max": -1.6}}, "config.limits.tilt_min: -1.57 must be below tilt_max (-1.6)"),
+    ({"motion": {"target_height_range": [2.0, 1.0]}}, "config.motion.target_height_range: 2.0 must be below the upper end (1.0)"),
+    ({"executor": {"search_floor_height": 1.0}},
+     "config.executor.search_floor_height: 1.0 must be at most search_table_height (0.75)"),
+    ({"camera": {"perception_rate": 60.0}}, "config.camera.perception_rate: 60.0 must be at most frame_rate (30.0)"),
+])
+def test_rules_across_keys_name_the_key_and_both_values(data, says):
+    with pytest.raises(ConfigError) as err:
+        TrackerConfig.from_dict(data)
+    assert str(err.value) == says
+
+
+def test_rules_across_keys_allow_the_edge_they_allow():
+    c = TrackerConfig.from_dict({"camera": {"perception_rate": 30.0}, "executor": {"search_floor_height": 0.75}})
+    assert c.camera.perception_rate == c.camera.frame_rate and c.executor.search_floor_height == c.executor.search_table_height
 
 
 def test_toml_round_trip(tmp_path):
@@ -67,6 +138,11 @@ def test_file_errors_name_the_file(tmp_path):
         TrackerConfig.load(p)
     with pytest.raises(ConfigError, match="no such config file"):
         TrackerConfig.load(tmp_path / "missing.toml")
+    with pytest.raises(ConfigError, match=f"{tmp_path}: cannot read: Is a directory"):
+        TrackerConfig.load(tmp_path)
+    p.write_bytes(b"\xff\xfe\x00[sensor]")
+    with pytest.raises(ConfigError, match=r"bad\.toml: not a text \(UTF-8\) file"):
+        TrackerConfig.load(p)
 
 
 def test_safety_thresholds_live_in_the_safety_section():

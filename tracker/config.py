@@ -77,6 +77,16 @@ def _to_list(value):
     return value
 
 
+def _require_order(key: str, low: float, high_name: str, high: float, *, strict: bool = True) -> None:
+    """A rule across two values: ``low`` (the value at ``key``) below ``high`` (at most it, unless ``strict``).
+
+    Raises:
+        ConfigError: naming ``key``, both values and the rule.
+    """
+    if low > high or (strict and low == high):
+        raise ConfigError(f"{key}: {low!r} must be {'below' if strict else 'at most'} {high_name} ({high!r})")
+
+
 @dataclass(frozen=True)
 class ParticleFilterConfig(_Section):
     """Particle filter over the target's 3D position (paper section 2.3, appendix table)."""
@@ -124,6 +134,9 @@ class SensorConfig(_Section):
     occlusion_margin: float = field(default=0.15, metadata=bounds(0.0))
     """A particle counts as hidden when the measured depth at its pixel is this much nearer."""
 
+    def _check(self, key: str) -> None:
+        _require_order(f"{key}.d_min", self.d_min, "d_max", self.d_max)  # else the FOV cone is empty
+
 
 @dataclass(frozen=True)
 class MotionConfig(_Section):
@@ -151,6 +164,10 @@ class MotionConfig(_Section):
     (about half a bottle): objects rest on surfaces, they are not inside tables."""
     target_height_range: tuple[float, float] = field(default=(0.0, 2.0), metadata=bounds(-10.0, 10.0))
     """Heights (m) a target can have; predictions are clipped to this band."""
+
+    def _check(self, key: str) -> None:
+        low, high = self.target_height_range
+        _require_order(f"{key}.target_height_range", low, "the upper end", high)
 
 
 @dataclass(frozen=True)
@@ -361,16 +378,23 @@ class ExecutorConfig(_Section):
     success_frames: int = field(default=3, metadata=bounds(1))
     """Consecutive target detections that make an action succeed."""
 
+    def _check(self, key: str) -> None:
+        _require_order(f"{key}.search_floor_height", self.search_floor_height, "search_table_height",
+                       self.search_table_height, strict=False)
+
 
 @dataclass(frozen=True)
 class RobotLimits(_Section):
     """Joint, velocity and acceleration limits of the HSR (Toyota's published HSR ROS 2 interfaces and URDF)."""
 
     pan_min: float = -3.84
+    """Lowest head pan angle (rad; HSR URDF head_pan_joint; positive pan turns the head left)."""
     pan_max: float = 1.75
+    """Highest head pan angle (rad; HSR URDF head_pan_joint)."""
     tilt_min: float = -1.57
+    """Lowest head tilt angle (rad; HSR URDF head_tilt_joint): looking down."""
     tilt_max: float = 0.52
-    """Positive tilt looks up."""
+    """Highest head tilt angle (rad; HSR URDF head_tilt_joint). Positive tilt looks up."""
     head_velocity: float = field(default=1.0, metadata=bounds(0.0))
     """rad/s, both head joints."""
     base_linear_velocity: float = field(default=0.22, metadata=bounds(0.0))
@@ -383,10 +407,8 @@ class RobotLimits(_Section):
     """rad/s^2 (not published; a conservative value)."""
 
     def _check(self, key: str) -> None:
-        if self.pan_min >= self.pan_max:
-            raise ConfigError(f"{key}.pan_min: must be below pan_max")
-        if self.tilt_min >= self.tilt_max:
-            raise ConfigError(f"{key}.tilt_min: must be below tilt_max")
+        _require_order(f"{key}.pan_min", self.pan_min, "pan_max", self.pan_max)
+        _require_order(f"{key}.tilt_min", self.tilt_min, "tilt_max", self.tilt_max)
 
 
 @dataclass(frozen=True)
@@ -398,8 +420,11 @@ class HeadChain(_Section):
     """
 
     pan_joint_xyz: tuple[float, float, float] = (0.0, 0.0, 0.752)
+    """Position (m) of the head pan joint in base_footprint (torso lift at zero)."""
     tilt_joint_xyz: tuple[float, float, float] = (0.02, 0.0, 0.0)
+    """Position (m) of the head tilt joint in head_pan_link."""
     camera_xyz: tuple[float, float, float] = (-0.0798, 0.022, 0.2152)
+    """Position (m) of the camera (head_rgbd_sensor_link) in head_tilt_link (URDF)."""
     camera_rpy: tuple[float, float, float] = (-math.pi / 2, 0.0, -math.pi / 2)
     """Fixed rotation of the optical frame (z forward, x right, y down) relative to head_tilt_link."""
 
@@ -409,11 +434,17 @@ class CameraConfig(_Section):
     """Image size the tracker works at; intrinsics follow from the FOV unless given by the robot."""
 
     width: int = field(default=160, metadata=bounds(8, 8192))
+    """Image width (px) the tracker works at (the paper gives none; the Xtion's 640 / 4)."""
     height: int = field(default=120, metadata=bounds(8, 8192))
+    """Image height (px) the tracker works at (the Xtion's 480 / 4)."""
     frame_rate: float = field(default=30.0, metadata=bounds(0.0, lo_open=True))
     """Camera frame rate (Xtion: 30 fps)."""
     perception_rate: float = field(default=10.0, metadata=bounds(0.0, lo_open=True))
     """Rate (Hz) at which frames are processed by the agent (one cycle per processed frame)."""
+
+    def _check(self, key: str) -> None:
+        # The agent cannot process more frames than the camera delivers.
+        _require_order(f"{key}.perception_rate", self.perception_rate, "frame_rate", self.frame_rate, strict=False)
 
 
 @dataclass(frozen=True)
@@ -549,6 +580,10 @@ class TrackerConfig(_Section):
             data = tomllib.loads(path.read_text())
         except FileNotFoundError:
             raise ConfigError(f"{path}: no such config file") from None
+        except OSError as err:  # a folder, no permission
+            raise ConfigError(f"{path}: cannot read: {err.strerror or err}") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"{path}: not a text (UTF-8) file") from None
         except tomllib.TOMLDecodeError as err:
             raise ConfigError(f"{path}: not valid TOML: {err}") from None
         try:

@@ -29,11 +29,14 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+ROS_MODULES = ("rclpy", "std_msgs", "geometry_msgs", "sensor_msgs", "nav_msgs", "trajectory_msgs", "visualization_msgs",
+               "builtin_interfaces")
+"""The top-level modules that come with the ``ros`` extra (or a sourced ROS 2 install)."""
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="activetrack",
-        description="Active object tracking with context estimation for the Toyota HSR.",
-    )
+    parser = argparse.ArgumentParser(prog="activetrack",
+                                     description="Active object tracking with context estimation for the Toyota HSR.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_, text) in SUBCOMMANDS.items():
         sub.add_parser(name, help=text, add_help=False)
@@ -41,27 +44,30 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``activetrack COMMAND ...``; bad input and a missing extra end in one line and exit code 2."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     if not argv or argv[0] in ("-h", "--help"):
         parser.print_help()
         return 0
     name, rest = argv[0], argv[1:]
-    if name not in SUBCOMMANDS:
-        parser.error(f"unknown command {name!r}; choose from {', '.join(SUBCOMMANDS)}")
+    if name not in SUBCOMMANDS:  # one line, as the subcommands' parsers (tracker._cli) say it; no tracker import here
+        print(f"activetrack: unknown command {name!r}; choose from {', '.join(SUBCOMMANDS)} (see activetrack --help)",
+              file=sys.stderr)
+        return 2
     module_name, _ = SUBCOMMANDS[name]
     try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as err:
-        if err.name and module_name.startswith(err.name):
+        return int(importlib.import_module(module_name).main(rest) or 0)
+    except ModuleNotFoundError as err:  # on import, or when the command imports rclpy
+        missing = err.name or ""
+        if missing and module_name.startswith(missing):
             print(f"activetrack {name}: not built yet ({module_name} is missing)", file=sys.stderr)
-            return 2
-        if err.name and err.name.split(".")[0] in ("rclpy", "sensor_msgs", "nav_msgs", "geometry_msgs", "trajectory_msgs", "std_msgs"):
-            print(f"activetrack {name}: needs ROS 2 (pip install 'activetrack[ros]' or source a ROS 2 Jazzy install): {err}", file=sys.stderr)
-            return 2
-        raise
-    try:
-        return int(module.main(rest) or 0)
+        elif missing.split(".")[0] in ROS_MODULES:
+            print(f"activetrack {name}: needs ROS 2 ({err}): pip install -e '.[ros]' in the activetrack folder, "
+                  "or source a ROS 2 Jazzy install", file=sys.stderr)
+        else:
+            raise
+        return 2
     except _input_errors() as err:  # bad input: one line naming what is wrong, no traceback
         print(f"activetrack {name}: {err}", file=sys.stderr)
         return 2

@@ -22,11 +22,12 @@ import threading
 from dataclasses import dataclass
 from typing import Any, Sequence
 
+from tracker._cli import CommandParser, seconds, seed
 from tracker.assets import asset_path
 from tracker.config import TrackerConfig
 from tracker.decision import METHODS
 
-from ._serve import serve_until_interrupted
+from ._serve import open_server, serve_until_interrupted
 
 __all__ = ["DemoApp", "DemoSimulation", "build_demo", "available", "main"]
 
@@ -145,20 +146,19 @@ class DemoApp:
 
 
 def build_demo(*, scenario: str = "occlusion", world: str | None = None, seed: int = 0, host: str = "127.0.0.1",
-               port: int = 8080, method: str | None = None, config: TrackerConfig | None = None,
+               port: int | None = None, method: str | None = None, config: TrackerConfig | None = None,
                realtime: bool = True, start: bool = True, options: Any = None,
                log_path: str | None = None, operator_token: str | None = None, insecure: bool = False,
                sensing: str = "realistic") -> DemoApp:
     """Build (and by default start) the simulator, agent, runner and dashboard.
 
+    ``port``: see :func:`webui._serve.open_server` (None: 8080 or the next free port; 0: any free port).
     ``options`` is a :class:`webui.dashboard.DashboardOptions` (display rates); defaults if None.
     ``log_path`` records the run (every cycle, ground truth, operator events) for ``activetrack replay``.
     ``operator_token``: only browsers that enter it operate (STOP excepted); a non-loopback ``host``
     without a token raises ValueError unless ``insecure``.
     ``sensing``: the simulator's sensing profile, ``"realistic"`` or ``"ideal"`` (``hsr_bridge.sim.sensing``).
     """
-    import viser
-
     from tracker.runner import AgentRunner
 
     from .dashboard import Dashboard, DashboardOptions, bind_error
@@ -174,7 +174,7 @@ def build_demo(*, scenario: str = "occlusion", world: str | None = None, seed: i
     simulation.world_name = sim.world.name
     runner = AgentRunner(sim, agent)
     simulation.runner = runner
-    server = viser.ViserServer(host=host, port=port, verbose=False)
+    server = open_server(host, port)
 
     def truth() -> Any:
         gt = getattr(runner.robot, "ground_truth", None)
@@ -217,23 +217,25 @@ def _attach_run_log(runner: Any, path: str, config: TrackerConfig, truth: Any, m
 def build_parser() -> argparse.ArgumentParser:
     from hsr_bridge.sim import PROFILE_NAMES
 
-    p = argparse.ArgumentParser(prog="activetrack demo", description=__doc__.split("\n\n")[0])
-    p.add_argument("--scenario", default="occlusion", help="scenario name or file (default: occlusion)")
+    p = CommandParser(prog="activetrack demo", description=__doc__.split("\n\n")[0])
+    p.add_argument("--scenario", default="occlusion", help="scenario name or file")
     p.add_argument("--world", default=None, help="world name or file (default: the scenario's world)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (reproduces the run)")
-    p.add_argument("--port", type=int, default=8080, help="HTTP port (default 8080; a busy port moves to the next)")
-    p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; 0.0.0.0 to share)")
+    p.add_argument("--seed", type=seed, default=0, help="random seed (reproduces the run)")
+    p.add_argument("--port", type=int, default=None,
+                   help="HTTP port; refused when busy; 0: any free port (default: 8080, or the next free one)")
+    p.add_argument("--host", default="127.0.0.1", help="bind address (0.0.0.0 to share)")
     p.add_argument("--method", choices=METHODS, default=None,
                    help="decision method (default: the config's, despot)")
     p.add_argument("--config", default=None, help="TOML configuration file (default: paper defaults)")
     p.add_argument("--sensing", choices=PROFILE_NAMES, default=PROFILE_NAMES[0],
-                   help="simulated sensing: realistic (default) or ideal (the filter's own sensor model)")
+                   help="simulated sensing: realistic or ideal (the filter's own sensor model)")
     p.add_argument("--log", default=None, metavar="RUN.mcap", help="record the run for `activetrack replay`")
     p.add_argument("--token", default=os.environ.get("ACTIVETRACK_TOKEN") or None,
                    help="operator token: browsers must enter it to operate (STOP excepted); default: $ACTIVETRACK_TOKEN")
     p.add_argument("--insecure", action="store_true",
                    help="allow a non-loopback --host without a token (every browser operates)")
-    p.add_argument("--exit-after", type=float, default=None, metavar="S", help="quit after S seconds (smoke tests)")
+    p.add_argument("--exit-after", type=seconds, default=None, metavar="S",
+                   help="quit after S seconds (smoke tests; default: run until Ctrl+C)")
     return p
 
 

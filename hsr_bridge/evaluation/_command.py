@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+from tracker._cli import CommandParser, count, seed
 from tracker.config import ConfigError, TrackerConfig
 from tracker.decision import METHODS
 
@@ -29,26 +30,26 @@ __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="activetrack eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--preset", choices=sorted(PRESETS), default="default", help="what to run (default: the committed report's)")
+    p = CommandParser(prog="activetrack eval", description=__doc__)
+    p.add_argument("--preset", choices=sorted(PRESETS), default="default", help="what to run ('default': the committed report's sweep)")
     p.add_argument("--quick", action="store_true", help="the CI preset (under a minute)")
     p.add_argument("--scenarios", nargs="+", metavar="NAME_OR_FILE",
                    help="scenario names (assets/scenarios) or scenario TOML files; default: the preset's")
     p.add_argument("--methods", nargs="+", choices=METHODS, help="decision methods; default: the preset's")
-    p.add_argument("--trials", type=int, help="seeds per scenario and method (all cells)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first trial; trial k uses seed + k")
+    p.add_argument("--trials", type=count, help="seeds per scenario and method (all cells); default: the preset's")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the first trial; trial k uses seed + k")
     p.add_argument("--sensing", choices=PROFILE_NAMES, default="realistic", help="the simulator's sensing profile")
     p.add_argument("--budget", choices=("trials", "wall"), default="trials",
-                   help="planner budget per decision: 'trials' (planner.evaluation_trials, reproducible; default) "
+                   help="planner budget per decision: 'trials' (planner.evaluation_trials, reproducible) "
                         "or 'wall' (planner.time_budget_s of wall time, as on the robot)")
     p.add_argument("--backend", choices=("process", "ray"), default="process",
-                   help="'process': the standard library's process pool (default); 'ray': a Ray cluster")
+                   help="'process': the standard library's process pool; 'ray': a Ray cluster")
     p.add_argument("--address", default=None, help="Ray cluster address (with --backend ray; default: start a local Ray)")
-    p.add_argument("--workers", type=int, default=1, help="parallel processes of the process backend")
-    p.add_argument("--shard-size", type=int, default=10, help="seeds per shard file")
+    p.add_argument("--workers", type=count, default=1, help="parallel processes of the process backend")
+    p.add_argument("--shard-size", type=count, default=10, help="seeds per shard file")
     p.add_argument("--resume", action="store_true", help="continue the sweep whose shards are in --out")
     p.add_argument("--report-only", action="store_true", help="write the report of the shards in --out, run nothing")
-    p.add_argument("--config", help="tracker configuration TOML")
+    p.add_argument("--config", help="tracker configuration TOML (default: paper defaults)")
     p.add_argument("--out", default="reports/eval", help="report folder (its shards/ holds the trials)")
     return p
 
@@ -70,9 +71,6 @@ def _preset(args: argparse.Namespace) -> tuple[str, Preset]:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.trials is not None and args.trials < 1 or args.workers < 1 or args.shard_size < 1:
-        print("activetrack eval: --trials, --workers and --shard-size must be at least 1", file=sys.stderr)
-        return 2
     name, preset = _preset(args)
     out = Path(args.out)
     command = "activetrack eval " + " ".join(argv if argv is not None else sys.argv[2:])

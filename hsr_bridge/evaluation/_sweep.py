@@ -210,6 +210,8 @@ def run_sweep(
         ValueError: ``out`` holds shards of another configuration, sensing profile or budget, or
             shards without ``resume``.
     """
+    for scenario in {s.scenario for s in shards}:
+        load_scenario(scenario)  # a missing or malformed scenario file stops the sweep before it starts
     config = with_budget(config, budget)
     header = SweepHeader.of(config, sensing, budget)
     folder = Path(out) / "shards"
@@ -224,8 +226,6 @@ def run_sweep(
             raise ValueError(f"{path.name} was run with another configuration, sensing profile or budget "
                              f"({other.config_hash}/{other.sensing}/{other.budget}, now {header.config_hash}/{sensing}/{budget})")
     todo = [s for s in shards if not (folder / s.file_name).exists()]
-    for scenario in {s.scenario for s in todo}:
-        load_scenario(scenario)  # a missing or malformed scenario file stops the sweep before it starts
     bar = _Progress(sum(s.stop - s.start for s in todo), enabled=progress)
     done = lambda shard, rows: (_write_shard(folder / shard.file_name, header, shard, rows), bar.add(shard))  # noqa: E731
     if backend == "ray":

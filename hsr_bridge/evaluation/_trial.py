@@ -104,6 +104,8 @@ def run_trial(
         sensing: the simulator's sensing profile.
         keep_timeline: keep the per-cycle series of the paper's fig. 6.
     """
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
+        raise ValueError(f"trial duration must be a finite number of seconds > 0, got {duration_s!r}")
     config = config or TrackerConfig()
     scen = load_scenario(scenario)
     world = load_world(scen.world)

@@ -269,18 +269,19 @@ class FakeHSR:
 
 def build_parser() -> argparse.ArgumentParser:
     from hsr_bridge.sim import PROFILE_NAMES
+    from tracker._cli import CommandParser, seconds, seed
 
-    p = argparse.ArgumentParser(prog="activetrack fake-hsr", description="A ROS 2 node that wraps the simulator behind the HSR's topics.")
+    p = CommandParser(prog="activetrack fake-hsr", description="A ROS 2 node that wraps the simulator behind the HSR's topics.")
     p.add_argument("--world", default=None, help="world name (assets/worlds) or file; default: the scenario's world")
     p.add_argument("--scenario", default=None, help="scenario name (assets/scenarios) or file; default: a static world")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--config", default=None, help="tracker config TOML (limits, camera size)")
+    p.add_argument("--seed", type=seed, default=0, help="seeds the simulator")
+    p.add_argument("--config", default=None, help="tracker config TOML (limits, camera size); default: paper defaults")
     p.add_argument("--params", default=None, help="ROS parameter YAML (topic and joint names); default: HSR names")
     p.add_argument("--sensing", choices=PROFILE_NAMES, default=None,
                    help="the simulator's sensing profile; default: the scenario's, else realistic")
-    p.add_argument("--depth-encoding", choices=("16UC1", "32FC1"), default="16UC1")
+    p.add_argument("--depth-encoding", choices=("16UC1", "32FC1"), default="16UC1", help="encoding of the depth image")
     p.add_argument("--report", default=None, help="write a JSON summary here (every second and at exit)")
-    p.add_argument("--duration", type=float, default=None, help="exit after this many seconds")
+    p.add_argument("--duration", type=seconds, default=None, help="exit after this many seconds (default: run until Ctrl+C)")
     p.add_argument("--wait-for-subscriber", action="store_true",
                    help="hold the simulation clock until something subscribes to the RGB topic (tests: the scenario "
                         "then starts when the agent does)")
