@@ -43,6 +43,12 @@ activetrack:
     liveness:
       startup_wait_s: 3.0
       warn_period_s: 5.0
+    state_topics:                                      # the tracker's state for rviz2 / Foxglove (no TF published)
+      enabled: true
+      namespace: /activetrack                          # <namespace>/estimate, particles, markers, context_belief, action
+      frame_id: ""                                     # "" = frames.odom, the frame the tracker works in
+      rate_hz: 10.0                                    # at most this often, from the newest cycle
+      fov_depth_m: 1.0                                 # drawn depth of the FOV cones (display only)
     detector:
       kind: aruco                                      # aruco | onnx | color | none
       depth_window: 0.5

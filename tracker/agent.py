@@ -256,6 +256,7 @@ class TrackerAgent:
             stopped=self.safety.stopped,
             failed=self._failed,
             events=tuple(events),
+            taker=taker.copy(),
         )
         self.last_snapshot = snap
         return snap

@@ -40,6 +40,7 @@ class Snapshot:
         stopped: the safety layer holds the robot stopped (operator Stop or watchdog).
         failed: the agent declared Irrecoverable (target lost for too long) and stopped.
         events: short human-readable notes from this cycle (replans, refusals, faults).
+        taker: (1, 3) position of the person believed to carry the target (section 1), or (0, 3).
     """
 
     t: float
@@ -62,3 +63,4 @@ class Snapshot:
     stopped: bool = False
     failed: bool = False
     events: tuple[str, ...] = field(default_factory=tuple)
+    taker: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))

@@ -2,7 +2,9 @@
 
 The real HSR, Gazebo or ``activetrack fake-hsr``: the robot side is :class:`hsr_bridge.ros.ros_robot.RosRobot`
 configured by a ROS-style parameter file (default ``assets/hsr_params.yaml``). At start-up it lists the
-topics that are live and, after ``liveness.startup_wait_s``, warns about the silent ones.
+topics that are live and, after ``liveness.startup_wait_s``, warns about the silent ones. The tracker's
+state goes out on ROS 2 topics for rviz2 and Foxglove (:mod:`hsr_bridge.ros.state_topics`, parameter
+section ``state_topics``).
 
 Usage::
 
@@ -26,24 +28,26 @@ import sys
 import time
 from typing import Any, Sequence
 
+from tracker._cli import CommandParser, seconds, seed
 from tracker.decision import METHODS
 
 __all__ = ["main", "build_parser", "RosSession", "start_session"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="activetrack run", description="Agent + dashboard against a robot over ROS 2 (real or fake HSR).")
+    p = CommandParser(prog="activetrack run", description="Agent + dashboard against a robot over ROS 2 (real or fake HSR).")
     p.add_argument("--ros", action="store_true", help="talk to the robot over ROS 2 (the only backend of `run`)")
     p.add_argument("--params", default=None, help="ROS parameter YAML (default: assets/hsr_params.yaml)")
     p.add_argument("--world", default=None, help="world the agent knows (name or file); default: the parameter file's")
     p.add_argument("--config", default=None, help="tracker config TOML (default: paper defaults)")
     p.add_argument("--no-dashboard", action="store_true", help="run headless")
     p.add_argument("--log", default=None, metavar="RUN.mcap", help="write the run log here")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
-    p.add_argument("--seed", type=int, default=0, help="seed of the agent's random generator")
-    p.add_argument("--method", choices=METHODS, default=None, help="decision method")
+    p.add_argument("--duration", type=seconds, default=None, metavar="S", help="stop after S seconds (default: run until Ctrl+C)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the agent's random generator")
+    p.add_argument("--method", choices=METHODS, default=None, help="decision method (default: the config's, despot)")
     p.add_argument("--host", default="127.0.0.1", help="dashboard bind address")
-    p.add_argument("--port", type=int, default=8080, help="dashboard port")
+    p.add_argument("--port", type=int, default=None,
+                   help="dashboard port; refused when busy; 0: any free port (default: 8080, or the next free one)")
     p.add_argument("--token", default=os.environ.get("ACTIVETRACK_TOKEN") or None,
                    help="operator token: browsers must enter it to operate (STOP excepted); default: $ACTIVETRACK_TOKEN")
     p.add_argument("--insecure", action="store_true",
@@ -52,10 +56,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 class RosSession:
-    """A running ``activetrack run --ros``: robot, agent, runner, optional log and dashboard."""
+    """A running ``activetrack run --ros``: robot, agent, runner, optional log, dashboard and state topics."""
 
-    def __init__(self, robot: Any, agent: Any, runner: Any, writer: Any = None, dashboard: Any = None, url: str | None = None) -> None:
+    def __init__(self, robot: Any, agent: Any, runner: Any, writer: Any = None, dashboard: Any = None, url: str | None = None,
+                 state: Any = None) -> None:
         self.robot, self.agent, self.runner, self.writer, self.dashboard, self.url = robot, agent, runner, writer, dashboard, url
+        self.state = state
 
     def close(self) -> None:
         """Stop the loop, stop the base, close the log and the dashboard."""
@@ -86,15 +92,17 @@ def start_session(args: argparse.Namespace) -> RosSession:
     """Build and start everything ``main`` runs (tests use it in-process).
 
     Raises ValueError (before anything starts) for a dashboard on a non-loopback host without a
-    token or ``insecure``.
+    token or ``insecure``, or on an address it cannot listen on (``webui._serve.check_address``).
     """
     token = getattr(args, "token", None) or None
     if not args.no_dashboard:
+        from webui._serve import check_address
         from webui.dashboard import bind_error
 
         refusal = bind_error(args.host, token, bool(getattr(args, "insecure", False)))
         if refusal is not None:
             raise ValueError(refusal)
+        check_address(args.host, args.port)
     from hsr_bridge.ros.params import load_params
     from hsr_bridge.ros.ros_robot import RosRobot
     from tracker.agent import TrackerAgent
@@ -108,6 +116,12 @@ def start_session(args: argparse.Namespace) -> RosSession:
     robot = RosRobot(params, config)
     agent = TrackerAgent(config, world=world_map, seed=args.seed, method=args.method)
     runner = AgentRunner(robot, agent)
+    state = None
+    if params.state_topics.enabled:
+        from hsr_bridge.ros.state_topics import StatePublisher
+
+        state = StatePublisher(robot, config, world_map, operator_markers=lambda: runner.agent.occluders)
+        runner.add_listener(state.offer)
     truth_fn = robot.ground_truth if params.topics.ground_truth else None
     writer = None
     if args.log:
@@ -119,17 +133,16 @@ def start_session(args: argparse.Namespace) -> RosSession:
         runner.add_listener(make_listener(writer, agent=agent, ground_truth=truth_fn))
     dashboard = url = None
     if not args.no_dashboard:
-        import viser
-
+        from webui._serve import open_server
         from webui.dashboard import Dashboard
 
-        server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
+        server = open_server(args.host, args.port)
         dashboard = Dashboard(server, runner, config=config, world_map=world_map, meshes=world.meshes() if world else None,
                               mode="ros", truth_fn=truth_fn, title="activetrack · ROS 2", operator_token=token)
         dashboard.attach()
         url = f"http://{args.host}:{server.get_port()}"
     runner.start()
-    return RosSession(robot, agent, runner, writer, dashboard, url)
+    return RosSession(robot, agent, runner, writer, dashboard, url, state)
 
 
 def _report_topics(session: RosSession, wait_s: float) -> None:
@@ -169,6 +182,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _terminate)  # SIGTERM stops the base like Ctrl+C does
     if session.url:
         print(f"activetrack run: dashboard at {session.url}", flush=True)
+    if session.state is not None:
+        rate = session.robot.params.state_topics.rate_hz
+        print(f"activetrack run: tracker state on {', '.join(session.state.topics.values())} "
+              f"(frame {session.state.frame_id}, at most {rate:g} Hz)", flush=True)
     t0 = time.monotonic()
     try:
         _report_topics(session, session.robot.params.liveness.startup_wait_s)

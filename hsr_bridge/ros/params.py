@@ -21,6 +21,7 @@ rclpy here.
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Mapping
@@ -37,6 +38,7 @@ __all__ = [
     "SyncParams",
     "CommandParams",
     "LivenessParams",
+    "StateTopicParams",
     "RosParams",
     "load_params",
     "params_from_dict",
@@ -150,6 +152,31 @@ class LivenessParams(_Params):
     """A warning of one kind is logged at most once per this period (with a count of repeats)."""
 
 
+_ABSOLUTE_NAME = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
+"""An absolute ROS 2 name without a trailing slash, e.g. ``/activetrack`` or ``/robot1/tracker``."""
+
+
+@dataclass(frozen=True)
+class StateTopicParams(_Params):
+    """The tracker's state on ROS 2 topics for rviz2 and Foxglove (:mod:`.state_topics`)."""
+
+    enabled: bool = True
+    """Publish the state topics."""
+    namespace: str = "/activetrack"
+    """Topics are ``<namespace>/estimate``, ``/particles``, ``/markers``, ``/context_belief`` and ``/action``."""
+    frame_id: str = ""
+    """Frame id of every message: the frame the tracker works in. "" = ``frames.odom``; give ``frames.map``'s
+    name when ``map_from_odom`` places the tracker in ``map``. No TF is published."""
+    rate_hz: float = field(default=10.0, metadata=bounds(0.0, lo_open=True))
+    """At most this many updates per second, each from the newest cycle (cycles in between are skipped)."""
+    fov_depth_m: float = field(default=1.0, metadata=bounds(0.0, lo_open=True))
+    """Drawn depth (m) of the FOV cones (display only: the sensor model sees to ``sensor.d_max``)."""
+
+    def _check(self, key: str) -> None:
+        if not _ABSOLUTE_NAME.fullmatch(self.namespace):
+            raise ParamsError(f"{key}.namespace: {self.namespace!r} is not an absolute ROS name such as /activetrack")
+
+
 @dataclass(frozen=True)
 class RosParams(_Params):
     """All ROS-side parameters of activetrack on the HSR."""
@@ -162,6 +189,7 @@ class RosParams(_Params):
     sync: SyncParams = field(default_factory=SyncParams)
     command: CommandParams = field(default_factory=CommandParams)
     liveness: LivenessParams = field(default_factory=LivenessParams)
+    state_topics: StateTopicParams = field(default_factory=StateTopicParams)
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     map_from_odom: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """Fixed (x, y, yaw) of ``odom`` in ``map`` (no TF here: the tracker works in the odometry frame)."""
