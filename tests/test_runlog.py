@@ -118,23 +118,30 @@ def test_a_logged_cycle_gives_the_metrics_the_same_record_as_the_live_one(tmp_pa
 
 
 def test_images_when_asked(tmp_path):
+    """RGB (lossless PNG) comes back pixel for pixel, depth (16UC1) to the millimetre with its unknown pixels
+    (NaN, beyond 65.535 m) as NaN; without ``include_images`` there are none, and the replay says so."""
+    from webui.replay import load_cycles, replay_notes
+
     rng = np.random.default_rng(2)
     s = make_snapshot(0, rng)
     rgb = rng.integers(0, 255, size=(120, 160, 3), dtype=np.uint8)
     depth = rng.uniform(0.5, 4.0, size=(120, 160)).astype(np.float32)
+    depth[3, 4], depth[5, 6] = np.nan, 70.0
     frame = Frame(t=s.t, q=s.q, intrinsics=INTR, depth=depth, rgb=rgb)
     with RunLogWriter(tmp_path / "img.mcap", include_images=True) as w:
         w.write_cycle(s, frame)
-    from mcap.reader import make_reader
-    import base64
-
-    with open(tmp_path / "img.mcap", "rb") as f:
-        msgs = {ch.topic: json.loads(m.data) for _, ch, m in make_reader(f).iter_messages()}
-    d = msgs["/activetrack/depth"]
-    assert d["encoding"] == "32FC1" and np.array_equal(np.frombuffer(base64.b64decode(d["data"]), "<f4").reshape(120, 160), depth)
-    c = msgs["/activetrack/rgb"]
-    assert np.array_equal(np.frombuffer(base64.b64decode(c["data"]), np.uint8).reshape(120, 160, 3), rgb)
-    assert msgs["/activetrack/command"]["linear"]["x"] == s.command.vx
+    run = read_run(tmp_path / "img.mcap", with_images=True)
+    assert [r.cycle for r in run.rgb] == [0] and np.array_equal(run.rgb[0].pixels, rgb)
+    want = np.where(depth <= 65.535, np.round(depth.astype(np.float64) * 1000) / 1000, np.nan)
+    np.testing.assert_allclose(run.depth[0].pixels, want, rtol=0, atol=1e-6)
+    assert np.isnan(run.depth[0].pixels[5, 6]) and np.isnan(run.depth[0].pixels).sum() == 2
+    replayed = load_cycles(run)[0].frame
+    assert np.array_equal(replayed.rgb, rgb) and replay_notes(run) == []
+    with RunLogWriter(tmp_path / "none.mcap") as w:
+        w.write_cycle(s, frame)
+    run = read_run(tmp_path / "none.mcap", with_images=True)
+    assert not run.rgb and not run.depth and not run.images_logged and load_cycles(run)[0].frame.rgb is None
+    assert replay_notes(run) == ["camera images were not logged (record with images to see what the robot saw)"]
 
 
 def test_torn_file_reads_as_a_prefix(tmp_path):
@@ -297,3 +304,91 @@ def test_metrics_from_the_log_equal_the_live_metrics_of_a_simulated_run(tmp_path
     assert [e.kind for e in run.operator_events] == ["override"]
     assert records_for_metrics(run) == live
     assert metrics_of_run(run) == compute_metrics(live)
+
+
+# ------------------------------------------------------------------------ the first (all-JSON) format
+OLD_LOG = REPO / "tests" / "data" / "runlog_v1_json.mcap"
+
+
+def test_a_log_of_the_first_all_json_format_still_reads_and_replays():
+    """``tests/data/runlog_v1_json.mcap`` was written by the all-JSON writer (format 1) before the CDR channels:
+    4 cycles at t = 0.1 k (k = 1..4), 8 particles (x = 0.1 i + k - 1 ...) decimated to every 2nd, 8x6 images."""
+    from webui.replay import load_cycles, replay_notes
+
+    run = read_run(OLD_LOG, with_particles=True, with_images=True)
+    assert not run.truncated and run.metadata["format"] == "activetrack run log 1" and run.config == TrackerConfig()
+    assert [s.cycle for s in run.snapshots] == [0, 1, 2, 3]
+    for k, s in enumerate(run.snapshots):
+        assert s.t == pytest.approx(0.1 * (k + 1)) and np.array_equal(s.estimate, [2.0 + k, 1.0, 0.8])
+        assert s.command == Command(vx=0.1 * k, vy=0.0, wz=-0.05, pan=0.2, tilt=None)
+    p = run.particles[1]
+    expected = (np.arange(24, dtype=np.float32).reshape(8, 3) * 0.1 + 1)[::2]
+    assert p.cycle == 1 and np.array_equal(p.positions, expected)
+    np.testing.assert_allclose(p.weights, np.arange(1, 9, 2) / 36.0, rtol=1e-6)
+    assert run.rgb[2].pixels.shape == (6, 8, 3) and np.array_equal(run.rgb[2].pixels[0, :, 1], np.arange(8) * 30)
+    assert np.all(run.depth[3].pixels == 4.5)
+    assert [(e.kind, e.detail) for e in run.operator_events] == [("override", "auto")]
+    assert [g.target_visible for g in run.ground_truth] == [True, True, False, True]
+    cycles = load_cycles(run)
+    assert np.array_equal(cycles[2].frame.rgb, run.rgb[2].pixels) and replay_notes(run) == []
+
+
+def test_metrics_of_the_first_format(capsys):
+    """Believed Visible at cycles 0, 1, 3 (Occluded at 2), detected likewise: 3 of 4 cycles of 0.1 s."""
+    assert cli.main(["metrics", str(OLD_LOG), "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["cycles"] == 4 and m["truncated"] is False
+    assert m["believed_visible_ratio"] == pytest.approx(0.75) and m["true_visible_ratio"] == pytest.approx(0.75)
+
+
+# ---------------------------------------------------------------------- empty and truncated logs
+def test_metrics_refuses_an_empty_log_and_flags_a_truncated_one(tmp_path, capsys):
+    with RunLogWriter(tmp_path / "empty.mcap"):
+        pass
+    (tmp_path / "zero.mcap").write_bytes(b"")
+    for name in ("empty.mcap", "zero.mcap"):
+        assert cli.main(["metrics", str(tmp_path / name)]) == 2
+        out, err = capsys.readouterr()
+        assert out == "" and err.count("\n") == 1 and "no cycles were logged" in err
+    rng = np.random.default_rng(6)
+    path = tmp_path / "full.mcap"
+    with RunLogWriter(path) as w:
+        for k in range(40):
+            w.write_cycle(make_snapshot(k, rng), None)
+            if k % 10 == 9:
+                w.flush()
+    data = path.read_bytes()
+    half = tmp_path / "half.mcap"
+    half.write_bytes(data[:len(data) // 2])
+    n = len(read_run(half).snapshots)
+    assert 0 < n < 40
+    assert cli.main(["metrics", str(half), "--json"]) == 0
+    out, err = capsys.readouterr()
+    m = json.loads(out)
+    assert m["truncated"] is True and m["cycles"] == n
+    assert err.count("\n") == 1 and "is truncated" in err and f"the {n} cycles before the tear" in err
+    assert cli.main(["metrics", str(half)]) == 0
+    out, err = capsys.readouterr()
+    assert f"({n} cycles, " in out and "truncated" in out and err.count("\n") == 1
+    assert cli.main(["metrics", str(path), "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["truncated"] is False and err == ""
+
+
+def test_replay_says_a_log_is_truncated(tmp_path):
+    from webui.replay import replay_notes
+
+    rng = np.random.default_rng(7)
+    path = tmp_path / "full.mcap"
+    with RunLogWriter(path, include_images=True) as w:
+        for k in range(30):
+            s = make_snapshot(k, rng)
+            w.write_cycle(s, Frame(t=s.t, q=s.q, intrinsics=INTR, rgb=np.full((120, 160, 3), k, np.uint8)))
+            if k % 10 == 9:
+                w.flush()
+    data = path.read_bytes()
+    (tmp_path / "torn.mcap").write_bytes(data[:len(data) * 2 // 3])
+    run = read_run(tmp_path / "torn.mcap", with_images=True)
+    notes = replay_notes(run)
+    assert run.truncated and len(notes) == 1 and notes[0].startswith("the run log is truncated")
+    assert f"it plays the {len(run.snapshots)} cycles before the tear" in notes[0]

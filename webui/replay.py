@@ -4,8 +4,12 @@
 
 The dashboard shows the logged cycles exactly as it showed them live (scene, belief panels, plots,
 metrics), minus the operator controls: a replay has no agent to steer. The particle cloud is the
-logged one (the writer may decimate it). World geometry comes from ``--world`` or the log's
-``world`` metadata (simulator worlds); otherwise only the floor grid is drawn.
+logged one (the writer may decimate it); the camera view shows the logged images when the run was
+logged with them. World geometry comes from ``--world`` or the log's ``world`` metadata (simulator
+worlds); otherwise only the floor grid is drawn. Logs of both formats play (:mod:`hsr_bridge.runlog`).
+
+A truncated log (its writer was killed) plays up to the tear, and a log without images plays without
+the camera: the command says so on stderr and the Replay panel shows the same notes.
 """
 
 from __future__ import annotations
@@ -22,13 +26,14 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from tracker._cli import CommandParser, positive_seconds, seconds
 from tracker.config import TrackerConfig
 from tracker.snapshot import Snapshot
 from tracker.types import Action, CameraIntrinsics, Frame, RobotConfiguration, WorldMap
 
-from ._serve import serve_until_interrupted
+from ._serve import DEFAULT_PORT, open_server, serve_until_interrupted
 
-__all__ = ["ReplayCycle", "ReplayPlayer", "load_cycles", "main"]
+__all__ = ["ReplayCycle", "ReplayPlayer", "load_cycles", "replay_notes", "main"]
 
 log = logging.getLogger(__name__)
 
@@ -52,10 +57,30 @@ def _intrinsics(d: Any) -> CameraIntrinsics | None:
         return None
 
 
+def replay_notes(run: Any) -> list[str]:
+    """What a viewer of this replay should know about the log: truncated, images not logged."""
+    notes = []
+    if run.truncated:
+        notes.append(f"the run log is truncated (its writer did not finish: {run.error}); "
+                     f"it plays the {len(run.snapshots)} cycles before the tear")
+    if not run.rgb and not run.depth:
+        notes.append("camera images were not logged (record with images to see what the robot saw)")
+    return notes
+
+
+def _pixels(images: dict[int, np.ndarray], cycle: int, intr: CameraIntrinsics, channels: int) -> np.ndarray | None:
+    """The logged image of ``cycle`` when it fits the frame's intrinsics (``channels`` 3: RGB, 0: depth)."""
+    im = images.get(cycle)
+    shape = (intr.height, intr.width, channels) if channels else (intr.height, intr.width)
+    return im if im is not None and im.shape == shape else None
+
+
 def load_cycles(run: Any) -> list[ReplayCycle]:
     """Rebuild (snapshot, frame, truth) per logged cycle from a :func:`hsr_bridge.runlog.read_run` record."""
     particles = {p.cycle: p for p in getattr(run, "particles", [])}
     frames = {f.cycle: f for f in getattr(run, "frames", [])}
+    rgb = {r.cycle: r.pixels for r in getattr(run, "rgb", [])}
+    depth = {r.cycle: r.pixels for r in getattr(run, "depth", [])}
     truths = {g.cycle: g for g in getattr(run, "ground_truth", [])}
     out: list[ReplayCycle] = []
     for s in run.snapshots:
@@ -79,7 +104,8 @@ def load_cycles(run: Any) -> list[ReplayCycle]:
         if f is not None:
             intr = _intrinsics(f.intrinsics)
             if intr is not None:
-                frame = Frame(t=float(f.t), q=snap.q, intrinsics=intr, detections=tuple(f.detections))
+                frame = Frame(t=float(f.t), q=snap.q, intrinsics=intr, detections=tuple(f.detections),
+                              rgb=_pixels(rgb, s.cycle, intr, 3), depth=_pixels(depth, s.cycle, intr, 0))
         truth = None
         g = truths.get(s.cycle)
         if g is not None:
@@ -100,9 +126,11 @@ class ReplayPlayer:
         dashboard: a :class:`webui.dashboard.Dashboard` in ``"replay"`` mode.
         cycles: the logged cycles, in time order.
         speed: initial playback speed (1 = as logged; ``inf`` = as fast as the dashboard draws).
+        notes: lines shown in the Replay panel (:func:`replay_notes`).
     """
 
-    def __init__(self, dashboard: Any, cycles: Sequence[ReplayCycle], *, speed: float = 1.0) -> None:
+    def __init__(self, dashboard: Any, cycles: Sequence[ReplayCycle], *, speed: float = 1.0,
+                 notes: Sequence[str] = ()) -> None:
         if not cycles:
             raise ValueError("replay: the run log has no cycles")
         self.dashboard = dashboard
@@ -111,6 +139,7 @@ class ReplayPlayer:
         self.index = 0
         self.speed = float(speed)
         self.playing = False
+        self.notes = tuple(notes)
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -126,6 +155,7 @@ class ReplayPlayer:
             self.speed_group = gui.add_button_group("Speed", tuple(REPLAY_SPEEDS))
             self.speed_group.on_click(lambda e: self.set_speed(REPLAY_SPEEDS[self.speed_group.value]))
             self.position = gui.add_markdown("")
+            self.notes_panel = gui.add_markdown("\n\n".join(f"**Note:** {n}" for n in self.notes))
         self.seek(0)
 
     # ------------------------------------------------------------------------- controls
@@ -221,27 +251,30 @@ class ReplayPlayer:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="activetrack replay", description="Play a run log (MCAP) back into the dashboard.")
+    p = CommandParser(prog="activetrack replay", description="Play a run log (MCAP) back into the dashboard.")
     p.add_argument("run", help="the run log (.mcap)")
     p.add_argument("--world", default=None, help="simulator world to draw (default: the log's 'world' metadata)")
-    p.add_argument("--port", type=int, default=8080)
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--speed", type=float, default=1.0, help="initial playback speed (default 1)")
+    p.add_argument("--port", type=int, default=None,
+                   help=f"dashboard port; it must be free (0: any free port; left out: {DEFAULT_PORT} or the next free one)")
+    p.add_argument("--host", default="127.0.0.1", help="bind address")
+    p.add_argument("--speed", type=positive_seconds, default=1.0, help="initial playback speed (a factor > 0)")
     p.add_argument("--paused", action="store_true", help="start paused at the first cycle")
-    p.add_argument("--exit-after", type=float, default=None, metavar="S", help="quit after S seconds (smoke tests)")
+    p.add_argument("--exit-after", type=seconds, default=None, metavar="S", help="quit after S seconds (smoke tests)")
     return p
 
 
-def build_replay(path: str, *, world: str | None = None, host: str = "127.0.0.1", port: int = 8080,
+def build_replay(path: str, *, world: str | None = None, host: str = "127.0.0.1", port: int | None = None,
                  speed: float = 1.0) -> tuple[Any, Any, ReplayPlayer]:
-    """(server, dashboard, player) for a run log; the player starts paused at the first cycle."""
-    import viser
+    """(server, dashboard, player) for a run log; the player starts paused at the first cycle.
 
+    Raises:
+        InvalidInputError: the address cannot be listened on (see :func:`webui._serve.open_server`).
+    """
     from hsr_bridge.runlog import read_run
 
     from .dashboard import Dashboard
 
-    run = read_run(path, with_particles=True)
+    run = read_run(path, with_particles=True, with_images=True)
     config = run.config or TrackerConfig()
     cycles = load_cycles(run)
     world_name = world or run.metadata.get("world")
@@ -254,11 +287,11 @@ def build_replay(path: str, *, world: str | None = None, host: str = "127.0.0.1"
             world_map, meshes = w.world_map(), w.meshes()
         except Exception as err:  # noqa: BLE001 - draw without the world rather than refuse the replay
             log.warning("replay: cannot load world %r: %s", world_name, err)
-    server = viser.ViserServer(host=host, port=port, verbose=False)
+    server = open_server(host, port)
     dashboard = Dashboard(server, None, config=config, world_map=world_map, meshes=meshes, mode="replay",
                           with_truth=any(c.truth is not None for c in cycles),
                           title=f"activetrack replay · {path.rsplit('/', 1)[-1]}")
-    player = ReplayPlayer(dashboard, cycles, speed=speed)
+    player = ReplayPlayer(dashboard, cycles, speed=speed, notes=replay_notes(run))
     return server, dashboard, player
 
 
@@ -272,6 +305,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (OSError, ValueError) as err:
         print(f"activetrack replay: {err}", file=sys.stderr)
         return 2
+    for note in player.notes:
+        print(f"activetrack replay: {note}", file=sys.stderr)
     print(f"activetrack replay: {len(player.cycles)} cycles, dashboard at http://{args.host}:{server.get_port()}"
           "  (Ctrl+C to quit)", flush=True)
     if not args.paused:

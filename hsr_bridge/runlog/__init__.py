@@ -4,27 +4,47 @@ Three parts: the writer (:class:`RunLogWriter`, :func:`make_listener`), the read
 and its records, :func:`metrics_of_run`) and the command (:func:`main`); the format they share is in
 ``_format``.
 
-Channels (all ``message_encoding="json"`` with JSON-schema schemas, which Foxglove opens; the
-``mcap-ros2-support`` package that would write ROS 2 CDR is not installed, so schema names follow
-the ROS 2 or Foxglove type whose fields the JSON mirrors):
+The file has the ``ros2`` profile. The standard channels are ROS 2 messages in CDR with ``ros2msg``
+schemas (the Jazzy definitions ship in ``msg/``: no ROS installation is needed to write or read them),
+so rosbag2 and Foxglove decode them without plug-ins; the tracker's own records are JSON with a JSON
+Schema. One message per cycle unless said otherwise; every stamp and log time is the frame time ``t``:
 
-==============================  ===========================  ==========================================
-topic                           schema                       one message per
-==============================  ===========================  ==========================================
-``/activetrack/snapshot``       ``activetrack.Snapshot``     cycle: belief, estimate, action, command...
-``/activetrack/frame``          ``activetrack.Frame``        cycle: the frame's t, q, intrinsics,
-                                                             detections, laser scan (no images)
-``/activetrack/command``        ``geometry_msgs/msg/Twist``  cycle: base twist sent (after safety)
-``/activetrack/particles``      ``foxglove.PointCloud``      cycle (optionally decimated): particles
-                                                             x, y, z, weight as float32, frame ``map``
-``/activetrack/operator``       ``activetrack.OperatorEvent`` operator input
-``/activetrack/ground_truth``   ``activetrack.GroundTruth``  cycle, when the simulator knows the truth
-``/activetrack/depth``, ``/rgb`` ``foxglove.RawImage``        cycle, only with ``include_images=True``
-==============================  ===========================  ==========================================
+===============================  ==============================================  ===============================
+topic                            type (encoding)                                 frame: content
+===============================  ==============================================  ===============================
+``/activetrack/snapshot``        ``activetrack.Snapshot`` (JSON)                 ``odom``: belief, estimate,
+                                                                                 action, command, occluders...
+``/activetrack/frame``           ``activetrack.Frame`` (JSON)                    ``odom``: q, intrinsics,
+                                                                                 detections, laser scan (base)
+``/activetrack/operator``        ``activetrack.OperatorEvent`` (JSON)            operator input, when given
+``/activetrack/ground_truth``    ``activetrack.GroundTruth`` (JSON)              ``map`` (``target_position``);
+                                                                                 ``odom`` (in ``data``: the
+                                                                                 ``target_position_odom``), when
+                                                                                 the truth is known
+``/activetrack/command``         ``geometry_msgs/msg/Twist`` (CDR)               ``base_footprint``: base twist
+                                                                                 sent (after safety)
+``/activetrack/odom``            ``nav_msgs/msg/Odometry`` (CDR)                 ``odom`` -> ``base_footprint``:
+                                                                                 q's base pose (twist zero)
+``/activetrack/joint_states``    ``sensor_msgs/msg/JointState`` (CDR)            ``head_pan_joint``,
+                                                                                 ``head_tilt_joint`` of q
+``/activetrack/estimate``        ``geometry_msgs/msg/PoseWithCovarianceStamped`` ``odom``: target estimate, xyz
+                                 (CDR)                                           covariance of the particles
+``/activetrack/particles``       ``sensor_msgs/msg/PointCloud2`` (CDR)           ``odom``: float32 x y z weight,
+                                                                                 decimated (``RunLogOptions``)
+``/activetrack/markers``         ``visualization_msgs/msg/MarkerArray`` (CDR)    ``odom``: DELETEALL, occluders
+                                                                                 (CUBE, SPHERE), q* (ARROW)
+``/activetrack/camera_info``     ``sensor_msgs/msg/CameraInfo`` (CDR)            ``head_rgbd_sensor_rgb_frame``,
+                                                                                 with each frame
+``/activetrack/rgb``             ``sensor_msgs/msg/CompressedImage`` (CDR)       the same frame: lossless PNG,
+                                                                                 only with ``include_images``
+``/activetrack/depth``           ``sensor_msgs/msg/Image`` (CDR)                 the same frame: ``16UC1`` mm,
+                                                                                 only with ``include_images``
+===============================  ==============================================  ===============================
 
-Message log times are the frame time ``t`` in nanoseconds. JSON has no NaN or infinity: such
-values are written as ``null`` and read back as NaN. A metadata record ``activetrack`` holds the
-configuration when the writer was given one.
+JSON has no NaN or infinity: such values are written as ``null`` and read back as NaN. A metadata
+record ``activetrack`` holds the format (``activetrack run log 2``), whether images were logged, and
+the configuration when the writer was given one. :func:`read_run` also reads the first format
+(``activetrack run log 1``), where every channel was JSON.
 
 Data-loss bound: records are kept in an in-memory chunk which a background thread writes out
 (``Writer.flush``) every ``flush_interval_s`` (0.5 s), so a killed process loses at most the last
@@ -36,6 +56,7 @@ from ._command import main as main
 from ._format import TOPICS as TOPICS
 from ._reader import FrameRecord as FrameRecord
 from ._reader import GroundTruthRecord as GroundTruthRecord
+from ._reader import ImageRecord as ImageRecord
 from ._reader import OperatorRecord as OperatorRecord
 from ._reader import ParticleRecord as ParticleRecord
 from ._reader import RunRecord as RunRecord

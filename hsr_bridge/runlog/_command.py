@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 from typing import Sequence
+
+from tracker._cli import CommandParser
 
 from ._format import to_json
 from ._reader import metrics_of_run, read_run
@@ -19,8 +20,13 @@ def _fmt(v: float | None, unit: str = "", digits: int = 3) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``activetrack metrics RUN.mcap``: recompute SR/TR/ART/FT from a run log alone."""
-    parser = argparse.ArgumentParser(prog="activetrack metrics", description=main.__doc__)
+    """``activetrack metrics RUN.mcap``: recompute SR/TR/ART/FT from a run log alone.
+
+    Exit status 2, with one line on stderr, for a missing file, one that is not a run log, or one with no
+    cycles; a truncated log (its writer was killed) is measured up to the tear, with one warning line on
+    stderr and ``"truncated": true`` in ``--json``.
+    """
+    parser = CommandParser(prog="activetrack metrics", description=main.__doc__)
     parser.add_argument("run", type=Path, help="run log (.mcap) written by the agent")
     parser.add_argument("--relocation-distance", type=float, default=None,
                         help="metres; default: tracker.metrics.RELOCATION_DISTANCE_M")
@@ -33,16 +39,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FileNotFoundError:
         print(f"activetrack metrics: {args.run}: no such file", file=sys.stderr)
         return 2
-    except ValueError as err:
+    except (ValueError, OSError) as err:
         print(f"activetrack metrics: {err}", file=sys.stderr)
         return 2
+    if not run.snapshots:
+        torn = " and truncated" if run.truncated else ""
+        print(f"activetrack metrics: {args.run}: no cycles were logged (an empty{torn} run log); nothing to measure",
+              file=sys.stderr)
+        return 2
+    if run.truncated:
+        print(f"activetrack metrics: warning: {args.run} is truncated (its writer did not finish: {run.error}); "
+              f"these are the metrics of the {len(run.snapshots)} cycles before the tear", file=sys.stderr)
     m = metrics_of_run(run, relocation_distance=args.relocation_distance, min_loss_s=args.min_loss_s)
     if args.json:
-        print(json.dumps(to_json(m.as_dict()), indent=2, sort_keys=True))
+        out = {**to_json(m.as_dict()), "cycles": len(run.snapshots), "truncated": run.truncated}
+        print(json.dumps(out, indent=2, sort_keys=True))
         return 0
     relocated = sum(e.relocated for e in m.loss_events)
-    print(f"run: {args.run} ({len(run.snapshots)} cycles, {m.duration_s:.1f} s"
-          f"{', truncated: ' + str(run.error) if run.truncated else ''})")
+    print(f"run: {args.run} ({len(run.snapshots)} cycles, {m.duration_s:.1f} s{', truncated' if run.truncated else ''})")
     print(f"SR  success ratio     {_fmt(m.success_ratio)}  ({relocated}/{len(m.loss_events)} losses re-located)")
     for k, v in m.success_by_action.items():
         print(f"      {k:<12} {v:.3f}")

@@ -1,40 +1,133 @@
-"""The run log's wire format: topics, JSON schemas, and the JSON form of the tracker's types.
+"""The run log's wire format: topics, frames, JSON schemas and ROS 2 message definitions, and the
+encoders and decoders of each record.
 
-Each type's encoder and decoder sit side by side (``command_to_json`` / ``command_from_json``...),
-so that the writer and the reader cannot drift apart. JSON has no NaN or infinity:
-:func:`to_json` writes such values as ``null`` and :func:`array_from_json` reads them back as NaN.
+Each type's encoder and decoder sit side by side (``command_to_json`` / ``command_from_json``,
+``point_cloud_msg`` / ``point_cloud_from_msg``...), so that the writer and the reader cannot drift apart.
+JSON has no NaN or infinity: :func:`to_json` writes such values as ``null`` and :func:`array_from_json`
+reads them back as NaN. ROS 2 messages are built as mappings that ``mcap_ros2`` serialises to CDR
+against the ``ros2msg`` text of :func:`ros2msg_definition`.
+
+The ``.msg`` files under ``msg/`` are the ROS 2 Jazzy definitions (common_interfaces 5.3.6,
+rcl_interfaces 2.0.3; Apache-2.0) with their comments removed and every field type written with its
+package, so that each file stands alone.
 """
 
 from __future__ import annotations
 
+import base64
 import math
+import re
+from functools import lru_cache
+from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
-from tracker.types import BoxOccluder, Command, Detection, SphereOccluder
+from tracker.types import BoxOccluder, CameraIntrinsics, Command, Detection, RobotConfiguration, SphereOccluder
 
 __all__ = [
-    "TOPICS", "SCHEMAS", "FLOAT32", "to_json", "array_from_json", "command_to_json", "command_from_json",
-    "detection_to_json", "detection_from_json", "occluder_to_json", "occluder_from_json",
+    "FORMAT", "TOPICS", "FRAMES", "SCHEMAS", "ROS_TYPES",
+    "to_json", "array_from_json", "command_to_json", "command_from_json", "detection_to_json", "detection_from_json",
+    "occluder_to_json", "occluder_from_json",
+    "ros2msg_definition", "log_time_ns", "stamp", "twist_msg", "odometry_msg", "joint_state_msg", "camera_info_msg",
+    "estimate_msg", "point_cloud_msg", "point_cloud_from_msg", "rgb_msg", "rgb_from_msg", "depth_msg", "depth_from_msg",
+    "markers_msg", "legacy_point_cloud_from_json", "legacy_image_from_json",
 ]
+
+FORMAT = "activetrack run log 2"
+"""The ``format`` value of the ``activetrack`` metadata record: 2 writes the standard channels as ROS 2 CDR;
+1 (before) wrote every channel as JSON."""
 
 TOPICS = {
     "snapshot": "/activetrack/snapshot",
     "frame": "/activetrack/frame",
-    "command": "/activetrack/command",
-    "particles": "/activetrack/particles",
     "operator": "/activetrack/operator",
     "ground_truth": "/activetrack/ground_truth",
+    "command": "/activetrack/command",
+    "odometry": "/activetrack/odom",
+    "joint_states": "/activetrack/joint_states",
+    "camera_info": "/activetrack/camera_info",
+    "estimate": "/activetrack/estimate",
+    "particles": "/activetrack/particles",
+    "markers": "/activetrack/markers",
     "depth": "/activetrack/depth",
     "rgb": "/activetrack/rgb",
 }
 """Channel key -> topic (the table of the package docstring)."""
 
-_VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in ("x", "y", "z")}}
+FRAMES = {
+    "odom": "odom",
+    "base": "base_footprint",
+    "camera": "head_rgbd_sensor_rgb_frame",
+}
+"""The frame ids the channels are stamped in: the tracker works in ``odom`` (its base pose ``q`` is the
+odometry's), the base twist is in ``base_footprint``, the images in the HSR's head camera frame."""
+
+HEAD_JOINTS = ("head_pan_joint", "head_tilt_joint")
+"""Joint names of ``q``'s pan and tilt, as the HSR publishes them."""
+
+ROS_TYPES = {
+    "command": "geometry_msgs/msg/Twist",
+    "odometry": "nav_msgs/msg/Odometry",
+    "joint_states": "sensor_msgs/msg/JointState",
+    "camera_info": "sensor_msgs/msg/CameraInfo",
+    "estimate": "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "particles": "sensor_msgs/msg/PointCloud2",
+    "markers": "visualization_msgs/msg/MarkerArray",
+    "depth": "sensor_msgs/msg/Image",
+    "rgb": "sensor_msgs/msg/CompressedImage",
+}
+"""Channel key -> ROS 2 type of the channels written as CDR; the other channels are JSON (:data:`SCHEMAS`)."""
+
+MSG_DIR = Path(__file__).with_name("msg")
+_PRIMITIVES = frozenset(("bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
+                         "uint32", "int64", "uint64", "string", "wstring"))
+_SEPARATOR = "=" * 80
+
+
+def _field_package_types(text: str) -> list[str]:
+    """The ``pkg/Type`` of each non-primitive field of a ``.msg`` text, in order."""
+    out = []
+    for line in text.splitlines():
+        if not line.strip():
+            continue
+        base = re.sub(r"(\[.*\]|<=\d+)$", "", line.split()[0])
+        if base not in _PRIMITIVES:
+            out.append(base)
+    return out
+
+
+@lru_cache(maxsize=None)
+def ros2msg_definition(datatype: str) -> str:
+    """The complete ``ros2msg`` text of ``datatype`` (``"pkg/msg/Type"``), from the shipped ``.msg`` files.
+
+    As rosbag2 stores it: the type's own definition, then each type it uses (recursively, once),
+    under a line of 80 ``=`` and a ``MSG: pkg/Type`` line.
+
+    Raises:
+        FileNotFoundError: a type whose ``.msg`` file is not shipped.
+    """
+    pkg, _, name = datatype.split("/")
+
+    def text_of(pkg_type: str) -> str:
+        p, t = pkg_type.split("/")
+        return (MSG_DIR / p / f"{t}.msg").read_text()
+
+    top = text_of(f"{pkg}/{name}")
+    parts, seen, todo = [top], set(), _field_package_types(top)
+    while todo:
+        dep = todo.pop(0)
+        if dep in seen:
+            continue
+        seen.add(dep)
+        text = text_of(dep)
+        parts.append(f"{_SEPARATOR}\nMSG: {dep}\n{text}")
+        todo.extend(_field_package_types(text))
+    return "".join(parts)
+
+
 _NUM_OR_NULL = {"type": ["number", "null"]}
 _ARRAY = {"type": "array", "items": _NUM_OR_NULL}
-_TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
 
 SCHEMAS: dict[str, tuple[str, dict]] = {
     "snapshot": ("activetrack.Snapshot", {
@@ -65,30 +158,7 @@ SCHEMAS: dict[str, tuple[str, dict]] = {
             "has_rgb": {"type": "boolean"},
         },
     }),
-    "command": ("geometry_msgs/msg/Twist", {
-        "title": "geometry_msgs/msg/Twist",
-        "description": "Base velocity in the base frame, as sent to the robot.",
-        "type": "object",
-        "properties": {"linear": _VEC3, "angular": _VEC3},
-    }),
-    "particles": ("foxglove.PointCloud", {
-        "title": "foxglove.PointCloud",
-        "description": "Particles of the target belief: float32 x, y, z, weight per point.",
-        "type": "object",
-        "properties": {
-            "timestamp": _TIME,
-            "frame_id": {"type": "string"},
-            "pose": {"type": "object", "properties": {
-                "position": _VEC3,
-                "orientation": {"type": "object", "properties": {k: {"type": "number"} for k in ("x", "y", "z", "w")}},
-            }},
-            "point_stride": {"type": "integer"},
-            "fields": {"type": "array", "items": {"type": "object", "properties": {
-                "name": {"type": "string"}, "offset": {"type": "integer"}, "type": {"type": "integer"}}}},
-            "data": {"type": "string", "contentEncoding": "base64"},
-        },
-    }),
-    "operator": ("activetrack.OperatorEvent", {
+        "operator": ("activetrack.OperatorEvent", {
         "title": "activetrack.OperatorEvent",
         "type": "object",
         "properties": {"t": {"type": "number"}, "wall_time": {"type": "number"}, "kind": {"type": "string"},
@@ -101,19 +171,8 @@ SCHEMAS: dict[str, tuple[str, dict]] = {
         "properties": {"cycle": {"type": "integer"}, "t": {"type": "number"}, "target_position": _ARRAY,
                        "target_visible": {"type": ["boolean", "null"]}, "data": {"type": "object"}},
     }),
-    "image": ("foxglove.RawImage", {
-        "title": "foxglove.RawImage",
-        "type": "object",
-        "properties": {
-            "timestamp": _TIME, "frame_id": {"type": "string"}, "width": {"type": "integer"},
-            "height": {"type": "integer"}, "encoding": {"type": "string"}, "step": {"type": "integer"},
-            "data": {"type": "string", "contentEncoding": "base64"},
-        },
-    }),
 }
-"""Schema key -> (schema name, JSON schema); the ``depth`` and ``rgb`` channels share ``image``."""
-
-FLOAT32 = 7  # foxglove.NumericType.FLOAT32
+"""Channel key -> (schema name, JSON schema) of the channels written as JSON."""
 
 
 def to_json(x: Any) -> Any:
@@ -196,3 +255,181 @@ def occluder_from_json(d: Mapping) -> Any:
     if d.get("type") == "sphere":
         return SphereOccluder(center=tuple(array_from_json(d["center"]).tolist()), radius=float(d["radius"]), name=d["name"])
     return dict(d)
+
+
+# ---------------------------------------------------------------------------------- ROS 2 messages
+_POINT_FIELDS = ("x", "y", "z", "weight")
+_FLOAT32 = 7  # sensor_msgs/PointField.FLOAT32
+_DEPTH_ENCODING = "16UC1"
+
+
+def log_time_ns(t: float) -> int:
+    """Log time in ns from seconds; negative or non-finite times become 0."""
+    try:
+        f = float(t)
+    except (TypeError, ValueError):
+        return 0
+    if not math.isfinite(f) or f <= 0:
+        return 0
+    return int(round(f * 1e9))
+
+
+def stamp(t: float) -> dict:
+    """``builtin_interfaces/Time`` of a time in seconds (:func:`log_time_ns`)."""
+    ns = log_time_ns(t)
+    return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
+
+
+def _header(t: float, frame: str) -> dict:
+    return {"stamp": stamp(t), "frame_id": FRAMES[frame]}
+
+
+def _quaternion_z(yaw: float) -> dict:
+    return {"x": 0.0, "y": 0.0, "z": math.sin(0.5 * yaw), "w": math.cos(0.5 * yaw)}
+
+
+def twist_msg(c: Command) -> dict:
+    """``geometry_msgs/Twist`` of a command's base velocity (in ``base_footprint``; the head goals are in the snapshot)."""
+    return {"linear": {"x": float(c.vx), "y": float(c.vy), "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": float(c.wz)}}
+
+
+def odometry_msg(t: float, q: RobotConfiguration) -> dict:
+    """``nav_msgs/Odometry``: the base pose of ``q`` in ``odom``, child ``base_footprint`` (no twist: zeros)."""
+    return {"header": _header(t, "odom"), "child_frame_id": FRAMES["base"],
+            "pose": {"pose": {"position": {"x": float(q.x), "y": float(q.y), "z": 0.0},
+                              "orientation": _quaternion_z(q.theta)}}}
+
+
+def joint_state_msg(t: float, q: RobotConfiguration) -> dict:
+    """``sensor_msgs/JointState``: the head pan and tilt of ``q`` (rad)."""
+    return {"header": {"stamp": stamp(t), "frame_id": ""}, "name": list(HEAD_JOINTS),
+            "position": [float(q.pan), float(q.tilt)]}
+
+
+def camera_info_msg(t: float, intr: CameraIntrinsics) -> dict:
+    """``sensor_msgs/CameraInfo`` of pinhole intrinsics (no distortion) in the head camera frame."""
+    k = [intr.fx, 0.0, intr.cx, 0.0, intr.fy, intr.cy, 0.0, 0.0, 1.0]
+    return {"header": _header(t, "camera"), "height": int(intr.height), "width": int(intr.width),
+            "distortion_model": "plumb_bob", "d": [0.0] * 5, "k": [float(v) for v in k],
+            "r": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            "p": [float(intr.fx), 0.0, float(intr.cx), 0.0, 0.0, float(intr.fy), float(intr.cy), 0.0, 0.0, 0.0, 1.0, 0.0]}
+
+
+def estimate_msg(t: float, estimate: np.ndarray, particles: np.ndarray, weights: np.ndarray) -> dict:
+    """``geometry_msgs/PoseWithCovarianceStamped`` in ``odom``: the target estimate and the weighted covariance
+    of the (whole) particle set about it; the target is a point, so the orientation is identity and its
+    rows of the covariance are zero."""
+    pts = np.asarray(particles, dtype=np.float64).reshape(-1, 3)
+    w = np.asarray(weights, dtype=np.float64).reshape(-1)
+    cov = np.zeros((6, 6))
+    if len(pts) and w.shape[0] == pts.shape[0] and w.sum() > 0:
+        d = pts - np.asarray(estimate, dtype=np.float64).reshape(1, 3)
+        cov[:3, :3] = (w[:, None] * d).T @ d / w.sum()
+    e = np.asarray(estimate, dtype=np.float64).reshape(3)
+    return {"header": _header(t, "odom"), "pose": {
+        "pose": {"position": {"x": float(e[0]), "y": float(e[1]), "z": float(e[2])}, "orientation": _quaternion_z(0.0)},
+        "covariance": cov.reshape(-1).tolist()}}
+
+
+def point_cloud_msg(t: float, positions: np.ndarray, weights: np.ndarray) -> dict:
+    """``sensor_msgs/PointCloud2`` in ``odom``: one float32 (x, y, z, weight) point per particle."""
+    cloud = np.concatenate([np.asarray(positions, dtype=np.float64).reshape(-1, 3),
+                            np.asarray(weights, dtype=np.float64).reshape(-1, 1)], axis=1).astype("<f4")
+    step = 4 * len(_POINT_FIELDS)
+    return {"header": _header(t, "odom"), "height": 1, "width": int(cloud.shape[0]),
+            "fields": [{"name": n, "offset": 4 * i, "datatype": _FLOAT32, "count": 1} for i, n in enumerate(_POINT_FIELDS)],
+            "is_bigendian": False, "point_step": step, "row_step": step * int(cloud.shape[0]),
+            "data": np.ascontiguousarray(cloud).tobytes(), "is_dense": True}
+
+
+def point_cloud_from_msg(msg: Any) -> tuple[np.ndarray, np.ndarray]:
+    """(positions (K, 3), weights (K,)) as float32 from a decoded :func:`point_cloud_msg`, found by field name."""
+    offsets = {f.name: f.offset for f in msg.fields}
+    dtype = np.dtype({"names": list(_POINT_FIELDS), "formats": ["<f4"] * 4,
+                      "offsets": [offsets[n] for n in _POINT_FIELDS], "itemsize": msg.point_step})
+    rec = np.frombuffer(bytes(msg.data), dtype=dtype, count=msg.width * msg.height)
+    return np.stack([rec["x"], rec["y"], rec["z"]], axis=1), rec["weight"].copy()
+
+
+def rgb_msg(t: float, rgb: np.ndarray) -> dict:
+    """``sensor_msgs/CompressedImage`` (lossless PNG) of an (H, W, 3) uint8 RGB image, in the head camera frame."""
+    import cv2
+
+    ok, png = cv2.imencode(".png", np.ascontiguousarray(np.asarray(rgb, dtype=np.uint8)[:, :, ::-1]))
+    if not ok:
+        raise ValueError("run log: the RGB image does not encode as PNG")
+    return {"header": _header(t, "camera"), "format": "png", "data": png.tobytes()}
+
+
+def rgb_from_msg(msg: Any) -> np.ndarray:
+    """The (H, W, 3) uint8 RGB image of a decoded :func:`rgb_msg`."""
+    import cv2
+
+    bgr = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"run log: undecodable {msg.format!r} image")
+    return np.ascontiguousarray(bgr[:, :, ::-1])
+
+
+def depth_msg(t: float, depth: np.ndarray) -> dict:
+    """``sensor_msgs/Image`` ``16UC1`` of an (H, W) depth image in metres, in the head camera frame.
+
+    REP 118's integer form: millimetres, 0 where unknown (NaN, non-positive or beyond 65.535 m); a third of
+    the size of ``32FC1`` once compressed, at 1 mm resolution.
+    """
+    d = np.asarray(depth, dtype=np.float64)
+    mm = np.round(np.where(np.isfinite(d), d, 0.0) * 1000.0)
+    mm = np.where((mm > 0) & (mm <= 65535), mm, 0).astype("<u2")
+    return {"header": _header(t, "camera"), "height": int(mm.shape[0]), "width": int(mm.shape[1]),
+            "encoding": _DEPTH_ENCODING, "is_bigendian": 0, "step": int(mm.shape[1] * 2), "data": mm.tobytes()}
+
+
+def depth_from_msg(msg: Any) -> np.ndarray:
+    """The (H, W) float32 depth in metres (NaN where unknown) of a decoded :func:`depth_msg`."""
+    if msg.encoding != _DEPTH_ENCODING:
+        raise ValueError(f"run log: depth encoding {msg.encoding!r}, expected {_DEPTH_ENCODING}")
+    mm = np.frombuffer(bytes(msg.data), "<u2").reshape(msg.height, msg.width)
+    return np.where(mm > 0, mm.astype(np.float32) / np.float32(1000.0), np.float32(np.nan))
+
+
+_MARKER = {"CUBE": 1, "SPHERE": 2, "ARROW": 0, "DELETEALL": 3}
+_COLORS = {"occluders": (0.55, 0.55, 0.6, 0.5), "q_star": (0.1, 0.8, 0.2, 0.9)}
+
+
+def _marker(t: float, ns: str, mid: int, kind: str, position: Any, scale: Any, yaw: float = 0.0) -> dict:
+    r, g, b, a = _COLORS[ns]
+    return {"header": _header(t, "odom"), "ns": ns, "id": mid, "type": _MARKER[kind], "action": 0,
+            "pose": {"position": dict(zip("xyz", map(float, position))), "orientation": _quaternion_z(yaw)},
+            "scale": dict(zip("xyz", map(float, scale))), "color": {"r": r, "g": g, "b": b, "a": a}}
+
+
+def markers_msg(t: float, occluders: Any, q_star: np.ndarray | None) -> dict:
+    """``visualization_msgs/MarkerArray`` in ``odom``: a DELETEALL, then the occluders the tracker used (boxes as
+    CUBE, spheres as SPHERE, namespace ``occluders``) and the chosen next base pose q* (an ARROW, ``q_star``)."""
+    markers = [{"header": _header(t, "odom"), "action": _MARKER["DELETEALL"]}]
+    for i, o in enumerate(occluders):
+        if isinstance(o, BoxOccluder):
+            markers.append(_marker(t, "occluders", i, "CUBE", o.center, o.size))
+        elif isinstance(o, SphereOccluder):
+            markers.append(_marker(t, "occluders", i, "SPHERE", o.center, [2.0 * o.radius] * 3))
+    if q_star is not None:
+        q = np.asarray(q_star, dtype=np.float64).reshape(-1)
+        markers.append(_marker(t, "q_star", 0, "ARROW", (q[0], q[1], 0.0), (0.4, 0.05, 0.05), yaw=float(q[2])))
+    return {"markers": markers}
+
+
+# ------------------------------------------------------------- the all-JSON format ("run log 1")
+def legacy_point_cloud_from_json(d: Mapping) -> tuple[np.ndarray, np.ndarray]:
+    """(positions, weights) of a particle cloud in the first format's JSON ``foxglove.PointCloud``."""
+    raw = np.frombuffer(base64.b64decode(d["data"]), dtype="<f4")
+    cloud = raw.reshape(-1, int(d.get("point_stride", 16)) // 4)
+    return cloud[:, :3].copy(), cloud[:, 3].copy()
+
+
+def legacy_image_from_json(d: Mapping) -> np.ndarray:
+    """The pixels of an image in the first format's JSON ``foxglove.RawImage`` (``rgb8`` or ``32FC1``)."""
+    raw = base64.b64decode(d["data"])
+    h, w = int(d["height"]), int(d["width"])
+    if d.get("encoding") == "rgb8":
+        return np.frombuffer(raw, np.uint8).reshape(h, w, 3).copy()
+    return np.frombuffer(raw, "<f4").reshape(h, w).copy()

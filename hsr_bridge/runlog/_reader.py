@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import base64
 import json
 import math
 from dataclasses import dataclass, field
@@ -15,10 +14,13 @@ from tracker.config import TrackerConfig
 from tracker.metrics import MIN_LOSS_S, RELOCATION_DISTANCE_M, CycleRecord, Metrics, compute_metrics
 from tracker.types import Command, Detection
 
-from ._format import TOPICS, array_from_json, command_from_json, detection_from_json, occluder_from_json
+from ._format import (
+    TOPICS, array_from_json, command_from_json, depth_from_msg, detection_from_json, legacy_image_from_json,
+    legacy_point_cloud_from_json, occluder_from_json, point_cloud_from_msg, rgb_from_msg,
+)
 
 __all__ = [
-    "RunRecord", "SnapshotRecord", "FrameRecord", "OperatorRecord", "GroundTruthRecord", "ParticleRecord",
+    "RunRecord", "SnapshotRecord", "FrameRecord", "OperatorRecord", "GroundTruthRecord", "ParticleRecord", "ImageRecord",
     "read_run", "records_for_metrics", "metrics_of_run",
 ]
 
@@ -111,6 +113,16 @@ class ParticleRecord:
     """(K,) float32."""
 
 
+@dataclass(frozen=True)
+class ImageRecord:
+    """A cycle's logged camera image (only in logs written with ``include_images``)."""
+
+    cycle: int
+    t: float
+    pixels: np.ndarray
+    """(H, W, 3) uint8 RGB, or (H, W) float32 depth in metres."""
+
+
 @dataclass
 class RunRecord:
     """Everything :func:`read_run` recovered from one log."""
@@ -122,10 +134,17 @@ class RunRecord:
     operator_events: list[OperatorRecord] = field(default_factory=list)
     ground_truth: list[GroundTruthRecord] = field(default_factory=list)
     particles: list[ParticleRecord] = field(default_factory=list)
+    rgb: list[ImageRecord] = field(default_factory=list)
+    depth: list[ImageRecord] = field(default_factory=list)
     truncated: bool = False
     """The file did not end properly (the writer was killed); everything before the tear is here."""
     error: str | None = None
     """What stopped reading early, when ``truncated``."""
+
+    @property
+    def images_logged(self) -> bool:
+        """The writer was asked to log the camera images (``include_images``)."""
+        return self.metadata.get("include_images") == "True"
 
     @property
     def config(self) -> TrackerConfig | None:
@@ -170,84 +189,114 @@ def _frame_from(d: Mapping) -> FrameRecord:
                        has_rgb=bool(d.get("has_rgb", False)))
 
 
-def _particles_from(d: Mapping, cycle: int, t: float) -> ParticleRecord:
-    raw = np.frombuffer(base64.b64decode(d["data"]), dtype="<f4")
-    stride = int(d.get("point_stride", 16)) // 4
-    cloud = raw.reshape(-1, stride)
-    return ParticleRecord(cycle=cycle, t=t, positions=cloud[:, :3].copy(), weights=cloud[:, 3].copy())
+def _operator_from(d: Mapping) -> OperatorRecord:
+    return OperatorRecord(t=None if d.get("t") is None else float(d["t"]),
+                          wall_time=None if d.get("wall_time") is None else float(d["wall_time"]),
+                          kind=str(d.get("kind", "")), detail=str(d.get("detail", "")))
 
 
-def read_run(path: str | Path, *, with_particles: bool = False) -> RunRecord:
-    """Read a run log, also one whose writer was killed (then ``truncated`` is True).
+def _ground_truth_from(d: Mapping) -> GroundTruthRecord:
+    pos = d.get("target_position")
+    return GroundTruthRecord(cycle=int(d["cycle"]), t=float(d["t"]) if d.get("t") is not None else math.nan,
+                             target_position=None if pos is None else array_from_json(pos, 3),
+                             target_visible=None if d.get("target_visible") is None else bool(d["target_visible"]),
+                             data=dict(d.get("data") or {}))
+
+
+class _Decoder:
+    """Decodes a message of either format: JSON (every channel of format 1, the tracker's own records of
+    format 2) or CDR (format 2's standard channels), by its channel's message encoding."""
+
+    def __init__(self) -> None:
+        from mcap_ros2.decoder import DecoderFactory
+
+        self._factory = DecoderFactory()
+        self._cdr: dict[int, Any] = {}
+
+    def __call__(self, channel: Any, schema: Any, data: bytes) -> Any:
+        if channel.message_encoding != "cdr":
+            return json.loads(data)
+        if channel.schema_id not in self._cdr:
+            self._cdr[channel.schema_id] = self._factory.decoder_for("cdr", schema)
+        return self._cdr[channel.schema_id](data)
+
+
+def _add_message(run: RunRecord, key: str, msg: Any, cdr: bool, cycle: int, t: float) -> None:
+    """File one decoded message of channel ``key`` into ``run``."""
+    if key == "snapshot":
+        run.snapshots.append(_snapshot_from(msg))
+    elif key == "frame":
+        run.frames.append(_frame_from(msg))
+    elif key == "operator":
+        run.operator_events.append(_operator_from(msg))
+    elif key == "ground_truth":
+        run.ground_truth.append(_ground_truth_from(msg))
+    elif key == "particles":
+        positions, weights = point_cloud_from_msg(msg) if cdr else legacy_point_cloud_from_json(msg)
+        run.particles.append(ParticleRecord(cycle=cycle, t=t, positions=positions, weights=weights))
+    elif key == "rgb":
+        run.rgb.append(ImageRecord(cycle, t, rgb_from_msg(msg) if cdr else legacy_image_from_json(msg)))
+    elif key == "depth":
+        run.depth.append(ImageRecord(cycle, t, depth_from_msg(msg) if cdr else legacy_image_from_json(msg)))
+
+
+def read_run(path: str | Path, *, with_particles: bool = False, with_images: bool = False) -> RunRecord:
+    """Read a run log of either format, also one whose writer was killed (then ``truncated`` is True).
 
     Args:
         path: the ``.mcap`` file.
         with_particles: also decode the particle clouds (larger; the metrics do not need them).
+        with_images: also decode the camera images, when they were logged.
 
     Raises:
         FileNotFoundError: no such file.
-        ValueError: the file is not an MCAP file.
+        ValueError: the file is not an MCAP file, or not a run log.
     """
     from mcap.exceptions import InvalidMagic, McapError
-    from mcap.records import Channel, DataEnd, Footer, Message, Metadata
+    from mcap.records import Channel, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
 
     path = Path(path)
     run = RunRecord(path=path)
-    topic_of: dict[int, str] = {}
+    wanted = {"snapshot", "frame", "operator", "ground_truth"}
+    wanted |= {"particles"} if with_particles else set()
+    wanted |= {"rgb", "depth"} if with_images else set()
     key_of = {v: k for k, v in TOPICS.items()}
+    channels: dict[int, Any] = {}
+    schemas: dict[int, Any] = {}
+    decode = _Decoder()
     with open(path, "rb") as f:
-        reader = StreamReader(f)
-        it = iter(reader.records)
+        it = iter(StreamReader(f).records)
         while True:
             try:
                 rec = next(it)
             except StopIteration:
                 break
             except InvalidMagic as err:
-                if run.snapshots or topic_of:
+                if run.snapshots or channels:
                     run.truncated, run.error = True, str(err)  # the trailing magic is missing
                     break
                 raise ValueError(f"{path}: not an MCAP run log ({err})") from None
-            except (McapError, EOFError, ValueError, OSError, RuntimeError, KeyError, IndexError) as err:
-                run.truncated, run.error = True, f"{type(err).__name__}: {err}"
+            except Exception as err:  # noqa: BLE001 - a torn record can fail anywhere inside the decoder
+                run.truncated, run.error = True, f"{type(err).__name__}: {err}".rstrip(": ")
                 break
-            except Exception as err:  # a torn record can fail anywhere inside the decoder
-                run.truncated, run.error = True, f"{type(err).__name__}: {err}"
-                break
-            if isinstance(rec, Channel):
-                topic_of[rec.id] = rec.topic
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
             elif isinstance(rec, Metadata) and rec.name == "activetrack":
                 run.metadata.update(rec.metadata)
-            elif isinstance(rec, Message):
-                key = key_of.get(topic_of.get(rec.channel_id, ""))
-                if key is None:
+            elif isinstance(rec, Message) and rec.channel_id in channels:
+                channel = channels[rec.channel_id]
+                key = key_of.get(channel.topic)
+                if key not in wanted:
                     continue
                 try:
-                    d = json.loads(rec.data)
-                except ValueError as err:
+                    msg = decode(channel, schemas.get(channel.schema_id), rec.data)
+                    _add_message(run, key, msg, channel.message_encoding == "cdr", rec.sequence, rec.log_time * 1e-9)
+                except (McapError, ValueError, KeyError, TypeError) as err:
                     run.truncated, run.error = True, f"undecodable {key} message: {err}"
                     break
-                if key == "snapshot":
-                    run.snapshots.append(_snapshot_from(d))
-                elif key == "frame":
-                    run.frames.append(_frame_from(d))
-                elif key == "operator":
-                    run.operator_events.append(OperatorRecord(
-                        t=None if d.get("t") is None else float(d["t"]),
-                        wall_time=None if d.get("wall_time") is None else float(d["wall_time"]),
-                        kind=str(d.get("kind", "")), detail=str(d.get("detail", ""))))
-                elif key == "ground_truth":
-                    pos = d.get("target_position")
-                    run.ground_truth.append(GroundTruthRecord(
-                        cycle=int(d["cycle"]), t=float(d["t"]) if d.get("t") is not None else math.nan,
-                        target_position=None if pos is None else array_from_json(pos, 3),
-                        target_visible=None if d.get("target_visible") is None else bool(d["target_visible"]),
-                        data=dict(d.get("data") or {})))
-                elif key == "particles" and with_particles:
-                    run.particles.append(_particles_from(d, rec.sequence, rec.log_time * 1e-9))
-            elif isinstance(rec, (DataEnd, Footer)):
-                continue
     if not run.truncated and "format" not in run.metadata and not run.snapshots:
         raise ValueError(f"{path}: not an activetrack run log (no activetrack metadata or snapshots)")
     return run

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import atexit
-import base64
 import json
 import math
 import threading
@@ -19,7 +18,11 @@ from tracker.metrics import CycleRecord, GroundTruth
 from tracker.snapshot import Snapshot
 from tracker.types import Frame
 
-from ._format import FLOAT32, SCHEMAS, TOPICS, command_to_json, detection_to_json, occluder_to_json, to_json
+from ._format import (
+    FORMAT, ROS_TYPES, SCHEMAS, TOPICS, camera_info_msg, command_to_json, depth_msg, detection_to_json,
+    estimate_msg, joint_state_msg, log_time_ns, markers_msg, occluder_to_json, odometry_msg, point_cloud_msg,
+    rgb_msg, ros2msg_definition, to_json, twist_msg,
+)
 
 __all__ = ["RunLogOptions", "RunLogWriter", "make_listener"]
 
@@ -36,22 +39,6 @@ class RunLogOptions:
     """At most this many particles per cloud (an even stride through the set)."""
     compression: Literal["zstd", "lz4", "none"] = "zstd"
     """Chunk compression."""
-
-
-def _stamp(t: float) -> dict:
-    ns = _ns(t)
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-
-
-def _ns(t: float) -> int:
-    """Log time in ns from seconds; negative or non-finite times become 0."""
-    try:
-        f = float(t)
-    except (TypeError, ValueError):
-        return 0
-    if not math.isfinite(f) or f <= 0:
-        return 0
-    return int(round(f * 1e9))
 
 
 def _truth_fields(truth: GroundTruth | Mapping[str, Any]) -> tuple[Any, Any, dict]:
@@ -73,7 +60,8 @@ class RunLogWriter:
 
     Args:
         path: the ``.mcap`` file to create (overwritten).
-        include_images: also write the frames' depth (``32FC1``) and RGB (``rgb8``) images.
+        include_images: also write the frames' depth (``sensor_msgs/Image`` ``16UC1``, mm) and RGB
+            (``sensor_msgs/CompressedImage``, lossless PNG) images.
         config: the run's configuration, stored in the ``activetrack`` metadata record.
         metadata: further string key/values for that record (scenario, seed, method...).
         options: flush interval, particle decimation, compression.
@@ -89,6 +77,7 @@ class RunLogWriter:
         options: RunLogOptions | None = None,
     ) -> None:
         from mcap.writer import CompressionType, Writer
+        from mcap_ros2._dynamic import serialize_dynamic
 
         self.path = Path(path)
         self.include_images = include_images
@@ -98,21 +87,23 @@ class RunLogWriter:
             raise ValueError(f"run log: compression must be zstd, lz4 or none, got {self.options.compression!r}")
         self._file = open(self.path, "wb")
         self._writer = Writer(self._file, compression=comp[self.options.compression])
-        self._writer.start(profile="", library="activetrack")
+        self._writer.start(profile="ros2", library="activetrack")
         self._lock = threading.Lock()
         self._channels: dict[str, int] = {}
-        schema_ids: dict[str, int] = {}
+        self._encoders: dict[str, Callable[[Any], bytes]] = {}
         for key, topic in TOPICS.items():
             if key in ("depth", "rgb") and not include_images:
                 continue
-            skey = "image" if key in ("depth", "rgb") else key
-            if skey not in schema_ids:
-                name, schema = SCHEMAS[skey]
-                schema_ids[skey] = self._writer.register_schema(name=name, encoding="jsonschema",
-                                                                data=json.dumps(schema).encode())
-            self._channels[key] = self._writer.register_channel(topic=topic, message_encoding="json",
-                                                                schema_id=schema_ids[skey])
-        meta = {"format": "activetrack run log 1", "started_wall_time": repr(time.time()),
+            if key in ROS_TYPES:
+                datatype, text = ROS_TYPES[key], ros2msg_definition(ROS_TYPES[key])
+                schema_id = self._writer.register_schema(name=datatype, encoding="ros2msg", data=text.encode())
+                self._encoders[key] = serialize_dynamic(datatype, text)[datatype]
+                self._channels[key] = self._writer.register_channel(topic=topic, message_encoding="cdr", schema_id=schema_id)
+            else:
+                name, schema = SCHEMAS[key]
+                schema_id = self._writer.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+                self._channels[key] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
+        meta = {"format": FORMAT, "started_wall_time": repr(time.time()),
                 "include_images": str(bool(include_images))}
         if config is not None:
             meta["config"] = json.dumps(to_json(config.to_dict()))
@@ -130,8 +121,10 @@ class RunLogWriter:
 
     # -- plumbing
     def _add(self, key: str, t: float, payload: dict, sequence: int = 0) -> None:
-        data = json.dumps(payload, allow_nan=False, separators=(",", ":")).encode()
-        ns = _ns(t)
+        """Write one message on channel ``key``: CDR for a ROS 2 channel, else JSON; log time ``t``."""
+        encode = self._encoders.get(key)
+        data = encode(payload) if encode else json.dumps(payload, allow_nan=False, separators=(",", ":")).encode()
+        ns = log_time_ns(t)
         self._writer.add_message(channel_id=self._channels[key], log_time=ns, publish_time=ns, data=data,
                                  sequence=sequence)
         self._dirty = True
@@ -188,9 +181,11 @@ class RunLogWriter:
                 "stopped": bool(snapshot.stopped), "failed": bool(snapshot.failed),
                 "events": [str(e) for e in snapshot.events],
             }, sequence=k)
-            c = snapshot.command
-            self._add("command", t, to_json({"linear": {"x": c.vx, "y": c.vy, "z": 0.0},
-                                             "angular": {"x": 0.0, "y": 0.0, "z": c.wz}}), sequence=k)
+            self._add("command", t, twist_msg(snapshot.command), sequence=k)
+            self._add("odometry", t, odometry_msg(t, snapshot.q), sequence=k)
+            self._add("joint_states", t, joint_state_msg(t, snapshot.q), sequence=k)
+            self._add("estimate", t, estimate_msg(t, snapshot.estimate, snapshot.particles, snapshot.weights), sequence=k)
+            self._add("markers", t, markers_msg(t, snapshot.occluders, snapshot.q_star), sequence=k)
             if frame is not None:
                 self._write_frame(k, frame)
             every = self.options.particles_every
@@ -224,21 +219,12 @@ class RunLogWriter:
             "detections": [detection_to_json(d) for d in frame.detections],
             "scan": scan, "depth_shape": depth_shape, "has_rgb": frame.rgb is not None,
         }, sequence=k)
+        self._add("camera_info", frame.t, camera_info_msg(frame.t, intr), sequence=k)
         if self.include_images:
-            if frame.depth is not None:
-                d = np.ascontiguousarray(np.asarray(frame.depth, dtype="<f4"))
-                if d.ndim == 2:
-                    self._add("depth", frame.t, {"timestamp": _stamp(frame.t), "frame_id": "head_rgbd_sensor_rgb_frame",
-                                                 "width": int(d.shape[1]), "height": int(d.shape[0]), "encoding": "32FC1",
-                                                 "step": int(d.shape[1] * 4), "data": base64.b64encode(d.tobytes()).decode()},
-                              sequence=k)
-            if frame.rgb is not None:
-                im = np.ascontiguousarray(np.asarray(frame.rgb, dtype=np.uint8))
-                if im.ndim == 3 and im.shape[2] == 3:
-                    self._add("rgb", frame.t, {"timestamp": _stamp(frame.t), "frame_id": "head_rgbd_sensor_rgb_frame",
-                                               "width": int(im.shape[1]), "height": int(im.shape[0]), "encoding": "rgb8",
-                                               "step": int(im.shape[1] * 3), "data": base64.b64encode(im.tobytes()).decode()},
-                              sequence=k)
+            if frame.depth is not None and np.ndim(frame.depth) == 2:
+                self._add("depth", frame.t, depth_msg(frame.t, frame.depth), sequence=k)
+            if frame.rgb is not None and np.ndim(frame.rgb) == 3 and np.shape(frame.rgb)[2] == 3:
+                self._add("rgb", frame.t, rgb_msg(frame.t, frame.rgb), sequence=k)
 
     def _write_particles(self, k: int, t: float, snapshot: Snapshot) -> None:
         pts = np.asarray(snapshot.particles, dtype=np.float64).reshape(-1, 3)
@@ -246,14 +232,7 @@ class RunLogWriter:
         if w.shape[0] != pts.shape[0]:
             w = np.full(pts.shape[0], 1.0 / max(pts.shape[0], 1))
         stride = max(1, math.ceil(pts.shape[0] / max(self.options.max_particles, 1)))
-        cloud = np.concatenate([pts[::stride], w[::stride, None]], axis=1).astype("<f4")
-        self._add("particles", t, {
-            "timestamp": _stamp(t), "frame_id": "map",
-            "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-            "point_stride": 16,
-            "fields": [{"name": n, "offset": 4 * i, "type": FLOAT32} for i, n in enumerate(("x", "y", "z", "weight"))],
-            "data": base64.b64encode(np.ascontiguousarray(cloud).tobytes()).decode(),
-        }, sequence=k)
+        self._add("particles", t, point_cloud_msg(t, pts[::stride], w[::stride]), sequence=k)
 
     def write_operator_event(self, t: float, kind: str, detail: str, *, wall_time: float | None = None) -> None:
         """Record one operator input (marker, override, teleop, stop, resume...)."""
