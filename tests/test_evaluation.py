@@ -131,3 +131,15 @@ def test_paired_bootstrap_finds_a_constant_shift_and_matches_the_normal_interval
     assert iv.high - iv.low == pytest.approx(2 * half, rel=0.1)
     mean_only = bootstrap_interval(list(d))
     assert mean_only.high - mean_only.low == pytest.approx(2 * half, rel=0.1)
+
+
+def test_paired_failure_times_share_one_horizon_so_a_longer_survivor_is_not_truncated():
+    from hsr_bridge.evaluation import TrialResult
+    from hsr_bridge.evaluation._report import _paired
+
+    def trial(method, seed, ft):
+        return TrialResult("mixed", method, seed, {"duration_s": ft, "failure_time_s": ft}, 1.0, ft)
+
+    results = [trial("despot", 0, 100.0), trial("despot", 1, 300.0), trial("table", 0, 100.0), trial("table", 1, 200.0)]
+    iv, _ = _paired(results, "mixed", "despot", "table", "ft_rmst", seed=0)
+    assert iv.estimate == pytest.approx((100 + 300) / 2 - (100 + 200) / 2)  # every trial failed: the means

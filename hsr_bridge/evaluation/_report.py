@@ -86,8 +86,9 @@ def _ft(results: list[TrialResult]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _cap(results: list[TrialResult]) -> float:
-    """The restricted mean's horizon: the shortest observed duration of a trial that never failed
-    (the cap), or the longest failure time when all failed."""
+    """The restricted mean's horizon for these trials (one method's, or two methods' together): the
+    shortest observed duration of a trial that never failed (the cap), or, when every trial failed,
+    the longest failure time (the restricted mean is then the mean failure time)."""
     d, f = _ft(results)
     censored = d[~np.isfinite(f)]
     return float(censored.min()) if len(censored) else float(np.nanmax(f))
@@ -112,8 +113,9 @@ def _ft_cells(results: list[TrialResult]) -> tuple[str, str, str]:
     rmst = bootstrap_interval(np.arange(len(rows)), statistic=lambda i: _rmst_rows(rows[i.astype(int)], cap))
     median = km_median(d, f)
     never = float(np.mean(~np.isfinite(f)))
+    horizon = f"up to {cap:.0f} s" if never > 0 else "(every trial failed: the mean failure time)"
     return (f"{median:.0f}" if math.isfinite(median) else f"> {cap:.0f} (not reached)",
-            f"{_fmt(rmst, 0)} up to {cap:.0f} s", f"{never:.2f} ({int(np.sum(~np.isfinite(f)))}/{len(f)})")
+            f"{_fmt(rmst, 0)} {horizon}", f"{never:.2f} ({int(np.sum(~np.isfinite(f)))}/{len(f)})")
 
 
 def _paired(results: list[TrialResult], scenario: str, a: str, b: str, criterion: str, seed: int) -> tuple[Interval, float] | None:
@@ -125,7 +127,7 @@ def _paired(results: list[TrialResult], scenario: str, a: str, b: str, criterion
         if len(seeds) < 2:
             return None
         pa, pb = (np.column_stack(_ft([r[s] for s in seeds])) for r in (ra, rb))
-        cap = min(_cap([ra[s] for s in seeds]), _cap([rb[s] for s in seeds]))
+        cap = _cap([ra[s] for s in seeds] + [rb[s] for s in seeds])  # one horizon for both methods
         iv = paired_difference(pa, pb, statistic=lambda x, y: _rmst_rows(x, cap) - _rmst_rows(y, cap), seed=seed)
         per_seed = np.minimum(np.nan_to_num(pa[:, 1], nan=cap), cap) - np.minimum(np.nan_to_num(pb[:, 1], nan=cap), cap)
         return iv, float(np.std(per_seed, ddof=1))
