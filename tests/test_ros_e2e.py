@@ -17,7 +17,6 @@ import math
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 from types import SimpleNamespace as NS
@@ -43,6 +42,7 @@ from hsr_bridge.ros.params import params_from_dict  # noqa: E402
 from hsr_bridge.ros.ros_robot import RosRobot  # noqa: E402
 from tracker.config import TrackerConfig  # noqa: E402
 from tracker.types import Command  # noqa: E402
+from processes import activetrack  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -266,10 +266,6 @@ def _env() -> dict[str, str]:
     return env
 
 
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "webui.cli", *args]
-
-
 def _relocated(log: Path) -> list:
     from hsr_bridge.runlog import read_run, records_for_metrics
     from tracker.metrics import compute_metrics
@@ -289,10 +285,10 @@ def test_agent_tracks_through_occlusion_against_fake_hsr_over_dds(tmp_path):
     log = tmp_path / "run.mcap"
     report = tmp_path / "fake.json"
     env = _env()
-    fake = subprocess.Popen(_cli("fake-hsr", "--world", "lab", "--scenario", "occlusion", "--seed", "4", "--report", str(report),
+    fake = subprocess.Popen(activetrack("fake-hsr", "--world", "lab", "--scenario", "occlusion", "--seed", "4", "--report", str(report),
                                  "--wait-for-subscriber"),
                             cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    agent = subprocess.Popen(_cli("run", "--ros", "--params", str(REPO / "assets" / "fake_hsr_params.yaml"), "--world", "lab",
+    agent = subprocess.Popen(activetrack("run", "--ros", "--params", str(REPO / "assets" / "fake_hsr_params.yaml"), "--world", "lab",
                                   "--no-dashboard", "--log", str(log), "--duration", "60", "--seed", "4"),
                              cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -344,7 +340,7 @@ def test_run_without_a_robot_lists_no_live_topics_and_warns_about_silent_ones(tm
     env["ROS_DOMAIN_ID"] = str(1 + (os.getpid() + 50) % 100)  # a domain nobody else in this test session uses
     params = tmp_path / "p.yaml"
     params.write_text("activetrack:\n  ros__parameters:\n    liveness: {startup_wait_s: 1.0}\n    detector: {kind: none}\n")
-    out = subprocess.run(_cli("run", "--ros", "--params", str(params), "--no-dashboard", "--duration", "2"),
+    out = subprocess.run(activetrack("run", "--ros", "--params", str(params), "--no-dashboard", "--duration", "2"),
                          cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "live topics: none" in out.stdout

@@ -14,12 +14,12 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
 
 import pytest
+from processes import activetrack, stop  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -41,10 +41,6 @@ def _env() -> dict[str, str]:
     env.update(ROS_ENV)
     env["PYTHONUNBUFFERED"] = "1"
     return env
-
-
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "webui.cli", *args]
 
 
 def _snapshots(log: Path) -> list:
@@ -118,17 +114,6 @@ class _TwistListener:
         rclpy.shutdown(context=self._context)
 
 
-def _stop(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 15.0) -> str:
-    if proc.poll() is None:
-        proc.send_signal(sig)
-    try:
-        out, _ = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-    return out or ""
-
-
 def test_agent_stops_reconnects_and_resumes_when_the_fake_hsr_is_killed_and_restarted(tmp_path, monkeypatch):
     """Occlusion scenario, seed 4: the agent tracks the target for ~5 s, then the box hides it and the
     agent drives the base (active move). The fake is killed while the base is driven (so a stop is
@@ -145,8 +130,8 @@ def test_agent_stops_reconnects_and_resumes_when_the_fake_hsr_is_killed_and_rest
         monkeypatch.setenv(k, v)
     monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
     listener = _TwistListener(params.topics.cmd_vel)
-    fakes = [subprocess.Popen(_cli(*FAKE_ARGS), cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)]
-    agent = subprocess.Popen(_cli("run", "--ros", "--params", str(PARAMS), "--world", "lab", "--no-dashboard",
+    fakes = [subprocess.Popen(activetrack(*FAKE_ARGS), cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)]
+    agent = subprocess.Popen(activetrack("run", "--ros", "--params", str(PARAMS), "--world", "lab", "--no-dashboard",
                                   "--log", str(log), "--duration", "90", "--seed", "4"),
                              cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     agent_pid = agent.pid
@@ -168,17 +153,17 @@ def test_agent_stops_reconnects_and_resumes_when_the_fake_hsr_is_killed_and_rest
         time.sleep(ABSENT_S)
         assert agent.poll() is None, "the agent died while the fake HSR was gone"
         restart_wall = time.time()
-        fakes.append(subprocess.Popen(_cli(*FAKE_ARGS), cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
+        fakes.append(subprocess.Popen(activetrack(*FAKE_ARGS), cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
         resumed = _wait_for(lambda: sum(_detected(s) for s in _snapshots(log) if s.wall_time > restart_wall) >= DETECTED_CYCLES,
                             30.0, agent, fakes[1])
         agent_alive = agent.poll() is None
-        agent_out = _stop(agent)
+        agent_out = stop(agent)
     finally:
         if agent.poll() is None:
-            agent_out += _stop(agent, signal.SIGKILL)
+            agent_out += stop(agent, signal.SIGKILL)
         for fake in fakes:
             if fake.poll() is None:
-                _stop(fake)
+                stop(fake)
         listener.close()
     assert fakes[0].returncode == -signal.SIGKILL
     run = read_run(log)

@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 from types import SimpleNamespace as NS
@@ -55,6 +53,7 @@ from tracker.config import TrackerConfig  # noqa: E402
 from tracker.kinematics import camera_pose  # noqa: E402
 from tracker.snapshot import Snapshot  # noqa: E402
 from tracker.types import Action, BoxOccluder, Command, RobotConfiguration, SphereOccluder, WorldMap  # noqa: E402
+from processes import activetrack, stop  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 RVIZ = REPO / "assets" / "rviz" / "activetrack.rviz"
@@ -277,21 +276,6 @@ def _env() -> dict[str, str]:
     return {**os.environ, **ROS_ENV, "PYTHONUNBUFFERED": "1"}
 
 
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "webui.cli", *args]
-
-
-def _stop(proc: subprocess.Popen, timeout: float) -> str:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        out, _ = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-    return out or ""
-
-
 def test_run_ros_publishes_the_agents_state_that_a_second_process_reads(ros, tmp_path):
     """``activetrack run --ros`` against the fake HSR; this process subscribes and checks every topic
     against the agent's run log: the same estimates and beliefs, the particles behind the estimate,
@@ -306,9 +290,9 @@ def test_run_ros_publishes_the_agents_state_that_a_second_process_reads(ros, tmp
         "state_topics": {"rate_hz": rate}}}}))
     log = tmp_path / "run.mcap"
     env = _env()
-    fake = subprocess.Popen(_cli("fake-hsr", "--world", "lab", "--scenario", "occlusion", "--seed", "4", "--wait-for-subscriber"),
+    fake = subprocess.Popen(activetrack("fake-hsr", "--world", "lab", "--scenario", "occlusion", "--seed", "4", "--wait-for-subscriber"),
                             cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    agent = subprocess.Popen(_cli("run", "--ros", "--params", str(params), "--world", "lab", "--no-dashboard",
+    agent = subprocess.Popen(activetrack("run", "--ros", "--params", str(params), "--world", "lab", "--no-dashboard",
                                   "--log", str(log), "--duration", "90", "--seed", "4"),
                              cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     node = rclpy.create_node(f"state_watcher_{os.getpid()}")
@@ -320,12 +304,12 @@ def test_run_ros_publishes_the_agents_state_that_a_second_process_reads(ros, tmp
         ex.add_node(node)
         _spin(ex, lambda: len(got["estimate"]) >= 10 and all(got.values()), 80.0)
         agent_pubs = dict(node.get_publisher_names_and_types_by_node("activetrack", "/"))
-        agent_out = _stop(agent, 20)
+        agent_out = stop(agent, timeout=20)
     finally:
         ex.shutdown()
         node.destroy_node()
-        _stop(agent, 5)
-        _stop(fake, 10)
+        stop(agent, timeout=5)
+        stop(fake, timeout=10)
     assert agent.returncode == 0, agent_out[-3000:]
     assert len(got["estimate"]) >= 10, ({k: len(v) for k, v in got.items()}, agent_out[-3000:])
     assert f"tracker state on {names['estimate']}" in agent_out
