@@ -25,13 +25,14 @@ import time
 
 import numpy as np
 
+from tracker.action_models import build_action_models
 from tracker.config import TrackerConfig
 from tracker.context_pomdp import ContextPlanner, PlanningInput
 from tracker.despot import Despot, DespotOptions
 from tracker.domains import RockSample, Tag
 from tracker.pomcp import Pomcp, PomcpOptions
 from tracker.pomdp import ModelDefaults, StateParticles
-from tracker.types import WorldMap
+from tracker.types import CameraIntrinsics, WorldMap
 
 PUBLISHED = {"tag": "-6.26 +/- 0.28", "rocksample(15,15)": "18.57 +/- 0.30"}
 PUBLISHED_POMCP = {"tag": "-7.14 +/- 0.28", "rocksample(15,15)": "12.23 +/- 0.32"}
@@ -117,14 +118,18 @@ def bench_context(args) -> None:
     rng = np.random.default_rng(args.seed)
     planner = ContextPlanner(cfg, np.random.default_rng(args.seed + 1), method=args.solver)
     world = WorldMap()
+    intrinsics = CameraIntrinsics.from_fov(cfg.camera.width, cfg.camera.height)
     lat, cpu, trials, actions = [], [], [], []
     for _ in range(args.runs):
         b = rng.dirichlet(np.full(4, 0.5))
         centre = rng.uniform(-3, 3, size=3) * [1, 1, 0] + [0, 0, 0.8]
         parts = centre + rng.normal(0, 0.5, size=(cfg.particles.num_particles, 3))
-        inp = PlanningInput(b, parts, rng.random(len(parts)), np.r_[rng.uniform(-3, 3, 2), 0, 0, 0],
-                            np.r_[rng.uniform(-3, 3, 2), 0, 0, 0], rng.uniform(-4, 4, size=(rng.integers(0, 3), 3)),
-                            rng.random(3), world)
+        w = rng.random(len(parts))
+        q, q_star = np.r_[rng.uniform(-3, 3, 2), 0, 0, 0], np.r_[rng.uniform(-3, 3, 2), 0, 0, 0]
+        people = rng.uniform(-4, 4, size=(rng.integers(0, 2), 3))
+        models = build_action_models(parts, w / w.sum(), q, parts.mean(axis=0), q_star=q_star, taker=people,
+                                     people=np.zeros((0, 6)), static_occluders=(), intrinsics=intrinsics, config=cfg)
+        inp = PlanningInput(b, parts, w, q, q_star, people, rng.random(3), world, models)
         c0 = time.process_time()
         d = planner.decide(inp)
         cpu.append(time.process_time() - c0)

@@ -100,15 +100,54 @@ def test_depth_drop_of_one_metre_sets_theta_depth_and_back_projects_the_occluder
     np.testing.assert_allclose(f.occluder_point, expected, atol=1e-9)
 
 
-def test_depth_reference_is_the_window_mean_of_target_depths():
+def test_depth_reference_is_the_window_median_of_target_depths():
     cfg = ContextConfig(lambda_depth=0.3, depth_window_s=0.35)
     ex = FeatureExtractor(cfg)
     box = (70, 50, 90, 70)
-    for k, z in enumerate([9.0, 3.0, 3.2, 3.4, 3.6]):  # t = 0..0.4; window keeps t >= 0.05 -> mean 3.3
+    for k, z in enumerate([9.0, 3.0, 3.2, 3.4, 3.6]):  # t = 0..0.4; window keeps t >= 0.05 -> median 3.3
         ex.extract(frame(0.1 * k, [Detection("target", box)], depth=_depth(5.0, box, z)))
     f = ex.extract(frame(0.5, [], depth=_depth(5.0, box, 3.1)))
     assert f.depth_drop_m == pytest.approx(3.3 - 3.1)
     assert not f.depth_drop  # 0.2 < lambda_depth
+
+
+def test_a_fast_target_whose_box_filled_with_background_is_not_an_occluder_when_it_leaves():
+    # While the target whisks away its box lags it and shows the wall behind for a few frames;
+    # then the target is gone and the box shows what it stood in front of (1.40 m). A window mean
+    # (1.43 x 7 and 3.68 x 3 -> 2.1 m) would call that a 0.7 m depth drop; the median does not.
+    ex = FeatureExtractor(ContextConfig(lambda_depth=0.3, depth_window_s=1.0))
+    box = (70, 50, 90, 70)
+    for k, z in enumerate([1.43] * 7 + [3.68] * 3):
+        ex.extract(frame(0.1 * k, [Detection("target", box)], depth=_depth(5.0, box, z)))
+    f = ex.extract(frame(1.0, [], depth=_depth(5.0, box, 1.40)))
+    assert f.depth_drop_m == pytest.approx(0.03) and not f.depth_drop
+    # a real occluder 0.5 m in front of the target still is one
+    f = ex.extract(frame(1.1, [], depth=_depth(5.0, box, 0.9)))
+    assert f.depth_drop
+
+
+def test_the_last_target_box_follows_the_camera_after_a_loss():
+    # The target was seen at (1.0, 4.0, 0.8) from Q; the head then pans 0.3 rad left. The box is
+    # carried to where that point projects now (computed here with the camera model), so an object
+    # at the old pixels is not over the target's place, and one at the new pixels is.
+    from tracker.kinematics import camera_pose, project, world_to_camera
+
+    ex = FeatureExtractor(ContextConfig())
+    point = np.array([1.0, 4.0, 0.8])
+    u0, v0, z0 = (float(a[0]) for a in project(world_to_camera(point[None], camera_pose(Q)), INTR))
+    box = (u0 - 10, v0 - 20, u0 + 10, v0 + 20)
+    ex.extract(frame(0.0, [Detection("target", box, point=tuple(point))]))
+    q2 = RobotConfiguration(Q.x, Q.y, Q.theta, 0.3, 0.0)
+    u1, v1, z1 = (float(a[0]) for a in project(world_to_camera(point[None], camera_pose(q2)), INTR))
+    assert abs(u1 - u0) > 25  # the pan moved the point well off its old box
+    f = ex.extract(frame(0.1, [Detection("object", box)], q=q2))
+    assert f.overlap_ratio == 0.0 and not f.overlap
+    s = z0 / z1
+    f = ex.extract(frame(0.2, [Detection("object", (u1 - 10 * s, v1 - 20 * s, u1 + 10 * s, v1 + 20 * s))], q=q2))
+    assert f.overlap_ratio == pytest.approx(1.0) and f.overlap
+    # turned away so far that the point is behind the camera: no evidence either way
+    f = ex.extract(frame(0.3, [Detection("object", (0, 0, 160, 120))], q=RobotConfiguration(Q.x, Q.y, Q.theta + math.pi, 0.0, 0.0)))
+    assert f.overlap_ratio == 0.0 and not f.overlap
 
 
 def test_people_best_target_and_bad_input_are_handled_without_raising():

@@ -28,6 +28,7 @@ from typing import Callable
 
 import numpy as np
 
+from .action_models import TakenTargetBelief
 from .config import TrackerConfig
 from .context import ContextBelief, ContextEstimator, OracleContext
 from .decision import DecisionInput, Method, method_spec, motion_belief
@@ -38,8 +39,8 @@ from .kinematics import camera_pose
 from .motion import MotionContext, VelocityEstimate, keep_in_world
 from .occluders import SceneOccluders
 from .operator import OVERRIDE_ACTIONS, OperatorEvent, OperatorInputs
-from .particles import ParticleFilter
-from .people import TakerTracker, person_occluders
+from .particles import ParticleBelief, ParticleFilter
+from .people import PersonTracks, TakerTracker, person_occluders
 from .safety import SafetyLayer, is_limit_note
 from .snapshot import ActionStatus, Override, Snapshot
 from .types import Action, Command, Context, Frame, Occluder, WorldMap
@@ -95,6 +96,8 @@ class TrackerAgent:
         self.gate = DetectionGate(cfg.agent, cfg.sensor.detection_variance)
         self.sightings = Sightings(cfg.executor.success_frames)
         self.taker = TakerTracker(cfg.agent)
+        self.crowd = PersonTracks(cfg.agent)
+        self.spread = TakenTargetBelief(cfg)
         self.evidence = OcclusionEvidence(cfg)
         self.velocity = VelocityEstimate(cfg.motion, cfg.agent.velocity_smoothing)
         self.context: ContextBelief = (
@@ -184,7 +187,9 @@ class TrackerAgent:
         # 1. perception: features (eq. 28-31), bad detections/depth dropped with a reason.
         features = self.gate.apply(self.extractor.extract(frame), None if self.filter is None else self.filter.belief)
         events.extend(features.rejected)
-        people = person_occluders(np.asarray(features.people, dtype=np.float64).reshape(-1, 3), cfg.agent)
+        seen_people = np.asarray(features.people, dtype=np.float64).reshape(-1, 3)
+        people = person_occluders(seen_people, cfg.agent)
+        passersby = self.crowd.update(seen_people, frame.t)
         last_seen_point = self.sightings.last_seen_point
         confirmed = self.sightings.update(features, frame.t)
         taker = self.taker.update(features.people, frame.t, last_seen_point=last_seen_point, confirmed=confirmed)
@@ -192,11 +197,16 @@ class TrackerAgent:
         pose = camera_pose(q, cfg.head)
         markers = self.operator.markers
         with_depth = frame.depth is not None
-        # Share of the belief this view could see (eq. 13's f(q), occlusion aware): a miss says
-        # little about Visible when the target is believed outside the view.
-        in_view = in_view_share(pf.belief, pose, frame.intrinsics, cfg.sensor,
+        # Share of the Visible prediction this view could see (eq. 13's f(q), occlusion aware):
+        # a miss says little about Visible where a target that keeps moving (eq. 35) would be
+        # outside the view, as after a fast move out of it.
+        visible_prediction = ParticleBelief(pf.belief.positions + self.velocity.velocity * dt, pf.belief.log_weights)
+        in_view = in_view_share(visible_prediction, pose, frame.intrinsics, cfg.sensor,
                                 self._scene(markers, people).for_view(with_depth_image=with_depth), depth=frame.depth)
-        features = self.evidence.update(features, estimate=pf.estimate(), pose=pose, frame=frame, markers=markers)
+        features = self.evidence.update(features, estimate=pf.estimate(), pose=pose, frame=frame, markers=markers,
+                                        last_seen=self.sightings.last_seen_point)
+        self.spread.update(seen=features.target, anchor=self.sightings.last_seen_point, pose=pose,
+                           intrinsics=frame.intrinsics, occluders=tuple(self.world.obstacles) + markers)
         theta = features.as_array()
 
         # 2. context belief (eq. 22-23, 27).
@@ -233,7 +243,7 @@ class TrackerAgent:
             self.context.declare(Context.IRRECOVERABLE)
 
         # 4. decision, 5. executor -> command -> safety.
-        command = self._act(frame, q, features, estimate, scene.all, taker, completed, events)
+        command = self._act(frame, q, features, estimate, scene.all, taker, passersby, completed, events)
 
         snap = Snapshot(
             t=frame.t,
@@ -257,6 +267,7 @@ class TrackerAgent:
             failed=self._failed,
             events=tuple(events),
             taker=taker.copy(),
+            relocation=self.policy.explanation[0].copy(),
         )
         self.last_snapshot = snap
         return snap
@@ -281,7 +292,8 @@ class TrackerAgent:
                               people=people)
 
     def _act(self, frame: Frame, q: np.ndarray, features: Features, estimate: np.ndarray,
-             occluders: tuple[Occluder, ...], taker: np.ndarray, completed: bool, events: list[str]) -> Command:
+             occluders: tuple[Occluder, ...], taker: np.ndarray, passersby: np.ndarray, completed: bool,
+             events: list[str]) -> Command:
         """Replan if due, step the action's executor, apply overrides and the safety layer."""
         cfg = self.config
         belief = self.context.belief
@@ -303,7 +315,10 @@ class TrackerAgent:
         else:
             if replan:
                 try:
-                    action = self._decide(frame, q, features, estimate, occluders, taker)
+                    action = self._decide(frame, q, features, estimate, occluders, taker, passersby)
+                    note = self.policy.explanation[1]
+                    if note and self.operator.override == "auto":
+                        events.append(note)
                 except Exception as err:  # a planner fault must not take the robot with it
                     events.append(f"planner error ({type(err).__name__}: {err}); base stopped, falling back to Track")
                     action = Action.TRACK
@@ -339,11 +354,12 @@ class TrackerAgent:
         return command
 
     def _decide(self, frame: Frame, q: np.ndarray, features: Features, estimate: np.ndarray,
-                occluders: tuple[Occluder, ...], taker: np.ndarray) -> Action | None:
+                occluders: tuple[Occluder, ...], taker: np.ndarray, passersby: np.ndarray) -> Action | None:
         """The operator's forced action, else the policy's (None: hold still)."""
         inp = DecisionInput(q=q, target_seen=features.target, context_belief=self.context.belief,
                             belief=self.filter.belief, estimate=estimate, people=taker, intrinsics=frame.intrinsics,
-                            occluders=occluders, world=self.world, views=self.views)
+                            occluders=occluders, world=self.world, views=self.views, passersby=passersby,
+                            spread=self.spread)
         forced = OVERRIDE_ACTIONS.get(self.operator.override)
         if forced is not None:
             if forced == Action.ACTIVE_MOVE:

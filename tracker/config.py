@@ -301,6 +301,10 @@ class PlannerConfig(_Section):
     """Cell size (m) of the 2D grid of robot and target cells in the context POMDP states."""
     pomcp_exploration: float = field(default=10.0, metadata=bounds(0.0))
     """UCB exploration constant of the POMCP baseline."""
+    discount_time_s: float = field(default=2.0, metadata=bounds(0.0, lo_open=True))
+    """Seconds of action that one factor gamma discounts: an action expected to last tau seconds
+    discounts its reward and what follows by gamma^(tau / discount_time_s) (a semi-MDP step), so
+    a 1 s wait and a 12 s detour are not one step each."""
 
     def _check(self, key: str) -> None:
         from .decision import METHODS  # the registry imports this module
@@ -486,6 +490,9 @@ class AgentConfig(_Section):
     taker_memory_s: float = field(default=3.0, metadata=bounds(0.0))
     """After this long unseen, the taker's last position is no longer used (Search scans for
     them again; the next person seen within the gate is taken to be them)."""
+    moving_person_speed: float = field(default=0.2, metadata=bounds(0.0, lo_open=True))
+    """A person crossing the camera ray faster than this (m/s) is a moving occluder: the planner
+    expects the line of sight they block to clear within 2 person_radius / speed."""
     search_view_turn: float = field(default=math.pi / 2, metadata=bounds(-math.pi, math.pi))
     """With no person known, Search's information gain (for the planner) is that of the view this
     far (rad) turned from the current heading."""

@@ -1,10 +1,11 @@
 """The context POMDP of paper section 3.3 and the planner facade the agent calls.
 
-States s = (c, robot cell, target cell): the context c in {Visible, Occluded, Disappearance,
-Irrecoverable} and the robot's and the target's cells on a 2D grid of
-``config.planner.grid_resolution`` over the world's bounds (section 3.3.1, "positions of the robot
-and target are represented in 2D using an occupancy grid"). A state is an int64 row
-(c, rx, ry, tx, ty).
+States s = (c, robot cell, target cell, k, v): the context c in {Visible, Occluded, Disappearance,
+Irrecoverable}, the robot's and the target's cells on a 2D grid of ``config.planner.grid_resolution``
+over the world's bounds (section 3.3.1, "positions of the robot and target are represented in 2D
+using an occupancy grid"), the scenario k whose target particle the state follows, and v = 1 when a
+Visible target is in the current view (the truth of section 4 calls a target that left the field of
+view Visible too; Track keeps only the one in view). A state is an int64 row (c, rx, ry, tx, ty, k, v).
 
 Actions are :class:`tracker.types.Action`. One POMDP step is one *completed* action (eq. 27:
 contexts change only when an action completes), so an action moves the robot cell all the way:
@@ -14,32 +15,47 @@ contexts change only when an action completes), so an action moves the robot cel
   and turns its head (the cell does not change);
 * ActiveMove: to the cell of q* (the view the view selection chose), or stays when there is none.
 
-The target cell stays put (its uncertainty is the spread of the particle cloud the start states
-are drawn from). The context follows the configured matrices T(c, a, c') of fig. 4
-(``context.transition_track/_search/_active_move``, which include the direct Occluded <->
-Disappearance transitions). The observation is the feature vector Theta of eq. 31 encoded as
-theta_Target + 2 theta_OR + 4 theta_Depth + 8 theta_Human, with p(Theta | s) = prod_i p(theta_i | c)
-from ``context.observation_table``; in Visible p(theta_Target = 1) is multiplied by the depth
-coefficient xi(d) = 1 / (1 + exp(beta (d - d_max))) of eq. 32, d the robot-target cell distance in
-metres. The reward (eq. 33-34) is r = psi IG(a) + R if the next context is Visible, psi IG(a)
-otherwise; IG(a), the information gain of the view action a leads to, is computed by the agent from
-the particle cloud and passed in (:class:`PlanningInput`).
+The target cell stays put. The transitions are those of fig. 4 (``context.transition_*``, shared
+with the filter) with the Visible column computed from the belief and the geometry
+(:mod:`tracker.action_models`): whether action a re-locates scenario k's target is whether a's
+views see its particle, occlusion aware, with the time a moving occluder needs to clear the line
+of sight (:meth:`ContextPOMDP.scenario_transitions`). A Track that fails leaves the scenarios it
+could not see, so the tree's next step weighs the other actions on them: the choice follows where
+the belief says the target is, not the context label alone.
 
-Departures from the paper: the reward is taken on the context reached by the action (s') rather
-than the current one, since an action is what makes the target visible; the upper bound is the
-exact value of the context-only MDP (the robot cell only affects observations), and the default
-policy repeats the action of best expected one-step reward under the node's context frequencies.
+The observation is the feature vector Theta of eq. 31 encoded as theta_Target + 2 theta_OR +
+4 theta_Depth + 8 theta_Human, with p(Theta | s) = prod_i p(theta_i | c) from
+``context.observation_table``; in Visible p(theta_Target = 1) is multiplied by the depth
+coefficient xi(d) = 1 / (1 + exp(beta (d - d_max))) of eq. 32, d the robot-target cell distance in
+metres. The reward keeps the form of eq. 33-34, r = psi IG(a) + R if the next context is Visible,
+psi IG(a) otherwise, received when the action completes and discounted by its expected duration.
+
+Departures from the paper, each for a reason:
+
+* the reward is taken on the context reached by the action (s') rather than the current one,
+  since an action is what makes the target visible;
+* time is a cost: a step of action a discounts by gamma_a = gamma^(tau_a / discount_time_s) with
+  tau_a the action's expected duration (a semi-MDP), where the paper discounts every step by
+  gamma;
+* T(c, a, Visible) comes from the action models rather than a fixed table; the rest of each row
+  keeps the table's proportions;
+* the action models are laid out from the decision's configuration and reused deeper in the tree;
+* the upper bound is each scenario's exact MDP value (context and particle known), the default
+  policy the node's one-step argmax of expected reward;
+* with no view seeing any particle the planner does not search and returns Search
+  (:data:`NO_VIEW_NOTE`).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 
+from .action_models import ActionModels
 from .config import TrackerConfig
 from .despot import Despot, DespotOptions
 from .pomcp import Pomcp, PomcpOptions
@@ -56,51 +72,90 @@ __all__ = [
 ]
 
 _TRACK, _SEARCH, _ACTIVE_MOVE = int(Action.TRACK), int(Action.SEARCH), int(Action.ACTIVE_MOVE)
-_VISIBLE = int(Context.VISIBLE)
+_VISIBLE, _OCCLUDED, _DISAPPEARANCE = int(Context.VISIBLE), int(Context.OCCLUDED), int(Context.DISAPPEARANCE)
+_IN_VIEW = 4
+"""The fifth view-context: Visible and in the current view (Visible alone is out of view)."""
+_NUM_VIEW_CONTEXTS = 5
+_FROM_CONTEXT = np.array([0, 1, 2, 3, 0])
+"""The context of each view-context (the rows of T it starts from)."""
+_VIEW_CONTEXT_OF = np.array([_IN_VIEW, 1, 2, 3])
+"""The view-context a step reaches for each next context: Visible is reached in view."""
 
 
 @dataclass(frozen=True)
 class ContextRewardModel:
-    """The reward of eq. 33-34: r = psi IG(a) + R if the context reached is Visible, psi IG(a) otherwise.
+    """The reward of eq. 33-34 on a semi-MDP step: r = gamma_a (psi IG(a) + R (tau_a / T) [a = Track, in view, c' = Visible]).
+
+    gamma_a = gamma^(tau_a / T), T = ``planner.discount_time_s``, discounts the reward by the
+    action's expected duration tau_a, and R is earned per T seconds of a Track step that keeps the
+    target in view (it starts Visible in the view and ends Visible; Search and ActiveMove turn the
+    view away from a visible target). With every action one step of length T this is eq. 34's r = psi IG(a) +
+    R [Visible] on a target kept in view; a re-location earns through the steps that follow it, so
+    the sooner it comes the more it is worth, and losing the target on purpose to find it again
+    earns nothing.
 
     Attributes:
         psi: the information gain's weight (``planner.psi``).
         reward_visible: R (``planner.reward_visible``).
         info_gain: (3,) IG(a) of the view each action leads to, indexed by Action (eq. 17).
+        step_discount: (3,) gamma_a per action.
+        step_length: (3,) tau_a / T per action.
     """
 
     psi: float
     reward_visible: float
     info_gain: np.ndarray
+    step_discount: np.ndarray
+    step_length: np.ndarray
 
-    def reward(self, next_contexts: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """(B,) r(c', a) of each row."""
-        return self.psi * self.info_gain[actions] + np.where(next_contexts == _VISIBLE, self.reward_visible, 0.0)
+    def reward(self, contexts: np.ndarray, next_contexts: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """(B,) r(s, a, c') of each row, s the view-context (:func:`view_contexts`)."""
+        kept = (actions == _TRACK) & (contexts == _IN_VIEW) & (next_contexts == _VISIBLE)
+        gain = self.psi * self.info_gain[actions] + np.where(kept, self.reward_visible * self.step_length[actions], 0.0)
+        return self.step_discount[actions] * gain
 
-    def expected(self, transition: np.ndarray) -> np.ndarray:
-        """(3, 4) expected one-step reward r(c, a) = psi IG(a) + R T(c, a, Visible) under T[a, c, c']."""
-        return self.psi * self.info_gain[:, None] + self.reward_visible * transition[:, :, _VISIBLE]
+    def expected(self, p_visible: np.ndarray) -> np.ndarray:
+        """(K, 3, 5) expected r(s, a) from (K, 3, 5) p(c' = Visible | s, a), s the view-context."""
+        kept = np.zeros((3, p_visible.shape[-1]))
+        kept[_TRACK, _IN_VIEW] = 1.0
+        visible_time = self.reward_visible * self.step_length[:, None] * kept * p_visible
+        return self.step_discount[:, None] * (self.psi * self.info_gain[:, None] + visible_time)
+
+
+def step_lengths(durations: np.ndarray, planner) -> np.ndarray:
+    """(3,) tau_a / discount_time_s: each action's expected duration in units of one discount step."""
+    return np.maximum(np.asarray(durations, dtype=np.float64).reshape(3), 0.0) / planner.discount_time_s
 
 
 class ContextPOMDP(ModelDefaults):
     """The context POMDP for one decision (see the module docstring); implements POMDPModel.
 
-    Its transition and observation models are the filter's (:mod:`tracker.context`); its reward
-    model is :class:`ContextRewardModel`.
+    Its transition and observation models are the filter's (:mod:`tracker.context`), with the
+    Visible column of T(c, a, .) replaced per scenario by the action models' sight
+    (:meth:`scenario_transitions`); its reward model is :class:`ContextRewardModel`.
 
     Args:
         config: the tracker configuration (context, planner, sensor, executor sections).
         grid_shape: (nx, ny) cells of the grid.
         resolution: cell size (m).
         info_gain: (3,) IG(a) per action, from the particle cloud.
+        sight: (3, K) per action and scenario: 1 if the action's views see the scenario's target
+            (:attr:`tracker.action_models.ActionModels.sight` at the scenario's particle).
+        durations: (3,) the actions' expected durations (s).
+        carried_sight: probability that Search finds a target the known person carries, or None.
+        spread_sight: (3,) per action, its chance of finding a target taken by someone unknown
+            (Disappearance); None uses ``sight``.
         q_star_cell: (2,) cell of q*, or None.
         person_cells: (P, 2) cells of the people known to the agent.
+        tail_weights: (4,) context weights that choose the truncated rollouts' tail action.
     """
 
     num_actions = 3
     num_observations = NUM_OBSERVATIONS
 
     def __init__(self, config: TrackerConfig, *, grid_shape: tuple[int, int], resolution: float, info_gain: np.ndarray,
+                 sight: np.ndarray, durations: np.ndarray, carried_sight: float | None = None,
+                 spread_sight: np.ndarray | None = None,
                  q_star_cell: np.ndarray | None = None, person_cells: np.ndarray | None = None,
                  tail_weights: np.ndarray | None = None):
         cc, pc = config.context, config.planner
@@ -110,21 +165,69 @@ class ContextPOMDP(ModelDefaults):
         self.track_cells = config.executor.track_distance / self.resolution
         self.transitions = ContextTransitionModel(cc)
         self.observations = ContextObservationModel(cc, config.sensor)
-        self.rewards = ContextRewardModel(pc.psi, pc.reward_visible, np.asarray(info_gain, dtype=np.float64).reshape(3))
-        self.transition = self.transitions.matrices
-        self._cum_transition = np.cumsum(self.transition, axis=2)
-        self._cum_transition[:, :, -1] = 1.0
+        length = step_lengths(durations, pc)
+        self._step_discount = pc.gamma**length
+        self.rewards = ContextRewardModel(pc.psi, pc.reward_visible, np.asarray(info_gain, dtype=np.float64).reshape(3),
+                                          self._step_discount, length)
+        self.transition = self.scenario_transitions(self.transitions.matrices, np.asarray(sight, np.float64), carried_sight,
+                                                    length[_TRACK], spread_sight)  # (K, 3, 5, 4)
+        self._cum_transition = np.cumsum(self.transition, axis=-1)
+        self._cum_transition[..., -1] = 1.0
         self.q_star_cell = None if q_star_cell is None else np.asarray(q_star_cell, np.int64).reshape(2)
         self.person_cells = np.zeros((0, 2), np.int64) if person_cells is None else np.asarray(person_cells, np.int64).reshape(-1, 2)
-        self._r_ca = self.rewards.expected(self.transition)  # r(c, a), (3, 4)
-        self._mdp_value = self._context_mdp_value()
-        # tail of truncated rollouts: one fixed action, its exact Markov-chain value per context
-        eye = np.eye(4)
-        self._fixed_value = np.stack([np.linalg.solve(eye - self.discount * self.transition[a], self._r_ca[a]) for a in range(3)])
+        # the chain over view-contexts: reaching Visible means the action's view saw the target
+        self._chain = np.zeros(self.transition.shape[:3] + (_NUM_VIEW_CONTEXTS,))
+        self._chain[..., _VIEW_CONTEXT_OF] = self.transition
+        self._r_kas = self.rewards.expected(self.transition[..., _VISIBLE])  # (K, 3, 5) expected r(s, a)
+        self._mdp_value = self._scenario_mdp_value()
+        # tail of truncated rollouts: one fixed action, its exact Markov-chain value per scenario and view-context
+        eye = np.eye(_NUM_VIEW_CONTEXTS)
+        self._fixed_value = np.stack([
+            np.linalg.solve(eye - self._step_discount[a] * self._chain[:, a], self._r_kas[:, a, :, None])[..., 0]
+            for a in range(3)
+        ])  # (3, K, 5)
         w = np.full(4, 0.25) if tail_weights is None else np.asarray(tail_weights, np.float64)
-        self.tail_action = int(np.argmax(self._fixed_value @ w))
+        w5 = np.append(w, 0.0)  # the root's Visible share splits by the view below; weigh it as seen
+        w5[[_VISIBLE, _IN_VIEW]] = 0.0, w[_VISIBLE]
+        self.tail_action = int(np.argmax(self._fixed_value.mean(axis=1) @ w5))
+
+    @staticmethod
+    def scenario_transitions(matrices: np.ndarray, sight: np.ndarray, carried_sight: float | None,
+                             track_length: float, spread_sight: np.ndarray | None = None) -> np.ndarray:
+        """(K, 3, 5, 4) T_k(s, a, c') of each scenario k, from the view-context s (see :func:`view_contexts`).
+
+        p(c' = Visible | c, a) is the action's sight of the scenario's target, which is where its
+        particle says in Visible and Occluded. In Disappearance someone took it: an action finds
+        it with its ``spread_sight`` of the Disappearance spread, and Search, with the person
+        known, with ``carried_sight``. Track keeps a Visible target that is in view with the
+        configured T(Visible, Track, Visible) per discount step, ``track_length`` steps long; a
+        Visible target outside the view (as after a fast move) is found by Track's sight like an
+        Occluded one. Irrecoverable keeps the configured T(c, a, Visible). The rest of each row keeps the configured proportions over the
+        other contexts (fig. 4); a row with no mass off Visible stays in its context.
+        """
+        k = sight.shape[1]
+        base = np.broadcast_to(matrices[:, _FROM_CONTEXT], (k, 3, _NUM_VIEW_CONTEXTS, 4))
+        p_vis = base[..., _VISIBLE].copy()  # (K, 3, 5)
+        for c in (_VISIBLE, _OCCLUDED, _IN_VIEW):
+            p_vis[:, :, c] = sight.T
+        p_vis[:, :, _DISAPPEARANCE] = sight.T if spread_sight is None else np.asarray(spread_sight, np.float64)[None, :]
+        p_vis[:, _TRACK, _IN_VIEW] = matrices[_TRACK, _VISIBLE, _VISIBLE] ** track_length
+        if carried_sight is not None:
+            p_vis[:, _SEARCH, _DISAPPEARANCE] = carried_sight
+        rest = base.copy()
+        rest[..., _VISIBLE] = 0.0
+        total = rest.sum(axis=-1, keepdims=True)
+        stay = np.broadcast_to(np.eye(4)[_FROM_CONTEXT], rest.shape)
+        rest = np.where(total > 0.0, rest / np.where(total > 0.0, total, 1.0), stay)
+        out = (1.0 - p_vis)[..., None] * rest
+        out[..., _VISIBLE] += p_vis
+        return out
 
     # -- dynamics -------------------------------------------------------------------------------
+    def step_discounts(self) -> np.ndarray:
+        """(3,) gamma_a: each action discounts what follows by its expected duration (semi-MDP)."""
+        return self._step_discount
+
     def move_robot(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """Robot cell after each completed action (Track / Search / ActiveMove), (B, 2)."""
         robot = states[:, 1:3].astype(np.float64)
@@ -152,12 +255,14 @@ class ContextPOMDP(ModelDefaults):
         return self.observations.feature_probabilities(states[:, 0], distance=d)
 
     def step(self, states, random_numbers, action):
-        """g(s, a, phi): context by T(c, a, .), robot cell by the action, Theta by p(Theta | s')."""
+        """g(s, a, phi): context by T_k(c, a, .), robot cell by the action, Theta by p(Theta | s')."""
         states = np.asarray(states, np.int64)
         a = np.broadcast_to(np.asarray(action, np.int64), (len(states),))
-        c2, u = categorical_from_uniform(self._cum_transition[a, states[:, 0]], np.asarray(random_numbers, np.float64))
+        c2, u = categorical_from_uniform(self._cum_transition[states[:, 5], a, view_contexts(states)],
+                                         np.asarray(random_numbers, np.float64))
         nxt = states.copy()
         nxt[:, 0] = c2
+        nxt[:, 6] = c2 == _VISIBLE  # a target reached Visible is in the view that found it
         nxt[:, 1:3] = self.move_robot(states, a)
         p = self.feature_probabilities(nxt)
         obs = np.zeros(len(states), np.int64)
@@ -166,7 +271,7 @@ class ContextPOMDP(ModelDefaults):
             obs |= bit.astype(np.int64) << i
             u = np.where(bit, u / p[:, i], (u - p[:, i]) / (1.0 - p[:, i]))
             u = np.clip(u, 0.0, np.nextafter(1.0, 0.0))
-        return nxt, self.rewards.reward(c2, a), obs
+        return nxt, self.rewards.reward(view_contexts(states), c2, a), obs
 
     def observation_probability(self, observations, states, action):
         """p(Theta | s') = prod_i p(theta_i | s') (after eq. 31)."""
@@ -177,26 +282,49 @@ class ContextPOMDP(ModelDefaults):
         raise NotImplementedError("context POMDP: start states come from the agent's belief (ContextPlanner.start_states)")
 
     def upper_bound(self, states):
-        return self._mdp_value[np.asarray(states)[:, 0]]
+        """The scenario's MDP value: the optimum if the context and the target's particle were known."""
+        states = np.asarray(states)
+        return self._mdp_value[states[:, 5], view_contexts(states)]
 
     def default_policy(self, states, groups, num_groups):
-        """Per node: argmax_a sum_c p_node(c) r(c, a), the best one-step action for the node's contexts."""
-        counts = np.bincount(groups * 4 + states[:, 0], minlength=num_groups * 4).reshape(num_groups, 4)
-        return np.argmax(counts @ self._r_ca.T, axis=1).astype(np.int64)
+        """Per node: argmax_a of the node's mean expected one-step reward, the one-step argmax."""
+        r = self._r_kas[states[:, 5], :, view_contexts(states)]  # (B, 3)
+        sums = np.stack([np.bincount(groups, weights=r[:, a], minlength=num_groups) for a in range(3)], axis=1)
+        return np.argmax(sums, axis=1).astype(np.int64)
 
     def tail_value(self, states):
-        """Exact value of repeating ``tail_action`` forever from each state's context."""
-        return self._fixed_value[self.tail_action, np.asarray(states)[:, 0]]
+        """Exact value of repeating ``tail_action`` forever from each state's scenario and context."""
+        states = np.asarray(states)
+        return self._fixed_value[self.tail_action, states[:, 5], view_contexts(states)]
 
-    def _context_mdp_value(self) -> np.ndarray:
-        v = np.zeros(4)
-        for _ in range(10_000):
-            q = self._r_ca + self.discount * self.transition @ v  # (3, 4)
-            nv = q.max(axis=0)
-            if np.max(np.abs(nv - v)) < 1e-10:
-                return nv
-            v = nv
+    def _scenario_mdp_value(self) -> np.ndarray:
+        """(K, 5) optimal values of each scenario's view-context MDP, by policy iteration."""
+        t, r, g = self._chain, self._r_kas, self._step_discount
+        k, n = t.shape[0], _NUM_VIEW_CONTEXTS
+        policy = np.argmax(r, axis=1)  # (K, 5)
+        rows = np.arange(k)[:, None]
+        cols = np.arange(n)[None, :]
+        eye = np.eye(n)
+        for _ in range(64):
+            t_pi = t[rows, policy, cols]  # (K, 5, 5)
+            v = np.linalg.solve(eye - g[policy][..., None] * t_pi, r[rows, policy, cols][..., None])[..., 0]
+            q = r + g[None, :, None] * np.einsum("kacd,kd->kac", t, v)
+            better = np.argmax(q, axis=1)
+            improved = q[rows, better, cols] > q[rows, policy, cols] + 1e-12
+            if not improved.any():
+                return v
+            policy = np.where(improved, better, policy)
         return v
+
+
+def view_contexts(states: np.ndarray) -> np.ndarray:
+    """(B,) the view-context of each state: its context, or ``_IN_VIEW`` (4) for Visible in the current view.
+
+    Track keeps a target in view only if it is in view; a Visible target out of view (it left the
+    field of view fast) is to be found like an Occluded one.
+    """
+    states = np.asarray(states)
+    return np.where((states[:, 0] == _VISIBLE) & (states[:, 6] == 1), _IN_VIEW, states[:, 0])
 
 
 @dataclass
@@ -212,6 +340,8 @@ class PlanningInput:
         people: (P, 3) positions of the people known to the agent.
         info_gain: (3,) IG of the view each action leads to, indexed by Action.
         world: the static world (its bounds define the grid).
+        action_models: what each action is expected to achieve from this belief
+            (:func:`tracker.action_models.build_action_models` over the same particles).
     """
 
     context_belief: np.ndarray
@@ -222,6 +352,7 @@ class PlanningInput:
     people: np.ndarray
     info_gain: np.ndarray
     world: WorldMap
+    action_models: ActionModels
 
     def validated(self) -> "PlanningInput":
         """Arrays as float64 with checked shapes; raises InvalidInputError naming what is wrong."""
@@ -248,18 +379,36 @@ class PlanningInput:
         ig = np.asarray(self.info_gain, np.float64)
         if ig.shape != (3,) or not np.all(np.isfinite(ig)):
             raise InvalidInputError(f"planning input: info_gain must be 3 finite numbers (Track, Search, ActiveMove), got {self.info_gain!r}")
-        return PlanningInput(b / b.sum(), parts, w / w.sum(), q, qs, people, ig, self.world)
+        m = self.action_models
+        if m.sight.shape != (3, len(parts)) or m.fail_time.shape != (3,) or not (
+            np.all(np.isfinite(m.hit_time)) and np.all(np.isfinite(m.fail_time))
+        ):
+            raise InvalidInputError(f"planning input: action models must cover 3 actions x {len(parts)} particles with finite times")
+        return PlanningInput(b / b.sum(), parts, w / w.sum(), q, qs, people, ig, self.world, m)
 
 
 @dataclass
 class PlanDecision:
-    """The planner's choice: the action, the root's bounds, and what the search cost."""
+    """The planner's choice: the action, the root's bounds, what the search cost, and why.
+
+    Attributes:
+        relocation: (3, 2) the action models' (re-location probability, expected duration in s)
+            per action, as the planner used them.
+        note: a sentence for the operator when the planner did not search (no view sees the belief).
+    """
 
     action: Action
     lower_bound: float
     upper_bound: float
     trials: int
     elapsed_s: float
+    relocation: np.ndarray = field(default_factory=lambda: np.full((3, 2), np.nan))
+    note: str | None = None
+
+
+NO_VIEW_NOTE = "no view sees any of the target belief: Search (scan, or follow the person who may have it)"
+"""What the planner says when it falls back: no action's views see any particle, so nothing the
+tree could compare would differ; Search is the action that looks beyond the belief."""
 
 
 class ContextPlanner:
@@ -292,35 +441,52 @@ class ContextPlanner:
         offset = np.clip(np.asarray(xy, np.float64)[:, :2] - origin, 0.0, res * np.array(shape))
         return np.minimum(np.floor(offset / res).astype(np.int64), np.array(shape) - 1)
 
-    def build_model(self, inp: PlanningInput) -> ContextPOMDP:
+    def build_model(self, inp: PlanningInput, particle_index: np.ndarray) -> ContextPOMDP:
+        """The POMDP of this decision; scenario k's target is particle ``particle_index[k]``."""
         _, res, shape = self.grid(inp.world)
         qs = None if inp.q_star is None else self.to_cells(inp.q_star[None, :2], inp.world)[0]
         people = self.to_cells(inp.people, inp.world) if len(inp.people) else None
+        m = inp.action_models
         return ContextPOMDP(self.config, grid_shape=shape, resolution=res, info_gain=inp.info_gain,
+                            sight=m.sight[:, particle_index], durations=m.summary(inp.context_belief)[:, 1],
+                            carried_sight=m.carried_sight, spread_sight=m.spread_sight,
                             q_star_cell=qs, person_cells=people, tail_weights=inp.context_belief)
 
-    def start_states(self, inp: PlanningInput, n: int) -> np.ndarray:
-        """n start states: context ~ b(s), target cell ~ particles by weight, robot cell = cell of q."""
+    def start_states(self, inp: PlanningInput, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """n start states and their particles: context ~ b(s), target ~ particles by weight, robot at q.
+
+        Returns:
+            ((n, 7) states (c, rx, ry, tx, ty, k, v) with k = 0..n-1 the scenario and v = 1 for a
+            Visible target in Track's view, (n,) particle index per scenario).
+        """
         ctx = self.rng.choice(4, size=n, p=inp.context_belief)
         pi = self.rng.choice(len(inp.particles), size=n, p=inp.weights)
         tc = self.to_cells(inp.particles[pi], inp.world)
         rc = self.to_cells(inp.q[None, :2], inp.world)
-        return np.column_stack([ctx, np.repeat(rc, n, axis=0), tc]).astype(np.int64)
+        in_view = (ctx == _VISIBLE) & (inp.action_models.sight[_TRACK, pi] > 0)
+        states = np.column_stack([ctx, np.repeat(rc, n, axis=0), tc, np.arange(n), in_view]).astype(np.int64)
+        return states, pi
 
     def decide(self, inp: PlanningInput, *, started_at: float | None = None) -> PlanDecision:
         """Choose the next action; within ``planner.time_budget_s`` wall time unless a trial budget is set.
 
+        When no action's views see any particle (:meth:`ActionModels.sees_anything`), the planner
+        does not search: it returns Search with :data:`NO_VIEW_NOTE`.
+
         Args:
-            inp: the beliefs and the per-action information gains.
+            inp: the beliefs, the per-action information gains and the action models.
             started_at: ``time.perf_counter()`` when the decision began, if earlier than this call
                 (the agent's view selection that feeds ``inp``); the budget counts from there, so
                 the whole decision stays within it.
         """
         t0 = time.perf_counter() if started_at is None else started_at
         inp = inp.validated()
+        relocation = inp.action_models.summary(inp.context_belief)
+        if not inp.action_models.sees_anything():
+            return PlanDecision(Action.SEARCH, math.nan, math.nan, 0, time.perf_counter() - t0, relocation, NO_VIEW_NOTE)
         pc = self.config.planner
-        model = self.build_model(inp)
-        starts = self.start_states(inp, pc.num_scenarios)
+        starts, particle_index = self.start_states(inp, pc.num_scenarios)
+        model = self.build_model(inp, particle_index)
         remaining = max(1e-3, pc.search_budget_share * pc.time_budget_s - (time.perf_counter() - t0))
         rollout_depth = pc.rollout_depth or None
         if self.method == "despot":
@@ -336,17 +502,5 @@ class ContextPlanner:
             upper_bound=result.upper_bound,
             trials=result.trials,
             elapsed_s=time.perf_counter() - t0,
+            relocation=relocation,
         )
-
-
-def main(argv: list[str] | None = None) -> int:  # pragma: no cover - convenience only
-    """Print one decision for each concentrated context belief (a quick smoke view)."""
-    cfg = TrackerConfig()
-    planner = ContextPlanner(cfg, np.random.default_rng(0))
-    for c in Context:
-        b = np.full(4, 1e-3)
-        b[c] = 1.0
-        inp = PlanningInput(b, np.zeros((10, 3)) + [1.0, 0.0, 0.5], np.ones(10), np.zeros(5), np.array([1.5, 1.0, 0, 0, 0]), np.zeros((0, 3)), np.zeros(3), WorldMap())
-        d = planner.decide(inp)
-        print(f"{c.name:14s} -> {d.action.name:12s} l={d.lower_bound:.2f} U={d.upper_bound:.2f} trials={d.trials} {d.elapsed_s * 1e3:.0f} ms")
-    return 0

@@ -26,15 +26,17 @@ A method is a :class:`MethodSpec`: its policy and where its context belief comes
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Literal, Protocol, Sequence
 
 import numpy as np
 
+from .action_models import TakenTargetBelief, build_action_models
 from .config import TrackerConfig
 from .context_pomdp import ContextPlanner, PlanningInput
 from .information import action_information_gain
 from .particles import ParticleBelief
+from .people import PERSON_OCCLUDER
 from .types import Action, CameraIntrinsics, Context, Occluder, WorldMap
 from .view_selection import ViewPlanner
 
@@ -69,6 +71,10 @@ class DecisionInput:
         belief: the particle belief over the target position.
         estimate: (3,) target estimate (weighted particle mean).
         people: (P, 3) the person believed to carry the target (at most one; may be empty).
+        passersby: (P, 6) every person seen this frame, position and velocity
+            (:class:`tracker.people.PersonTracks`).
+        spread: where a target taken by someone unknown may still be
+            (:class:`tracker.action_models.TakenTargetBelief`), or None.
         intrinsics: camera intrinsics of this frame.
         occluders: every occluder the tracker knows this cycle (world, markers, estimated, people).
         world: the static world.
@@ -85,6 +91,8 @@ class DecisionInput:
     occluders: Sequence[Occluder]
     world: WorldMap
     views: ViewPlanner
+    passersby: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+    spread: TakenTargetBelief | None = None
 
 
 class DecisionPolicy(Protocol):
@@ -94,11 +102,15 @@ class DecisionPolicy(Protocol):
         name: the policy's name (a method's, or its solver's).
         moves_base: False for a policy that only turns the head (the base command is dropped).
         uses_context: False for a policy whose motion model ignores the context belief (Visible only).
+        explanation: what the last decision was based on, for the operator: (3, 2) re-location
+            probability and expected duration (s) per action (NaN when the policy has none),
+            and a note, or None.
     """
 
     name: str
     moves_base: bool = True
     uses_context: bool = True
+    explanation: tuple[np.ndarray, str | None] = (np.full((3, 2), np.nan), None)
 
     def wants_replan(self, *, target_seen: bool, action: Action | None) -> bool:
         """A replanning trigger of the policy's own, besides completion and context change (none by default)."""
@@ -128,19 +140,25 @@ class PomdpPolicy(DecisionPolicy):
         q_star = inp.views.select(inp.belief, inp.q, inp.estimate, inp.occluders, inp.intrinsics)
         info_gain = action_information_gain(inp.belief, inp.q, inp.estimate, q_star=q_star, people=inp.people,
                                             intrinsics=inp.intrinsics, occluders=inp.occluders, config=self.config)
+        positions, weights = inp.belief.positions, inp.belief.weights()
+        models = build_action_models(positions, weights, inp.q, inp.estimate, q_star=q_star, taker=inp.people,
+                                     people=inp.passersby, static_occluders=[o for o in inp.occluders if o.name != PERSON_OCCLUDER],
+                                     intrinsics=inp.intrinsics, config=self.config, spread=inp.spread)
         decision = self.planner.decide(
             PlanningInput(
                 context_belief=inp.context_belief.copy(),
-                particles=inp.belief.positions,
-                weights=inp.belief.weights(),
+                particles=positions,
+                weights=weights,
                 q=inp.q,
                 q_star=q_star,
                 people=inp.people,
                 info_gain=info_gain,
                 world=inp.world,
+                action_models=models,
             ),
             started_at=started,
         )
+        self.explanation = (decision.relocation, decision.note)
         return decision.action
 
 

@@ -8,6 +8,8 @@ numbers, one per depth; with the model's determinised step g(s, a, phi_d) the K 
 sparse belief tree (a DESPOT). Each belief node b holds the scenarios Phi_b that reach it, and
 
 * l0(b)  = 1/K sum_{phi in Phi_b} gamma^Delta(b) L0(s_phi)            (default policy rollout),
+  where gamma^Delta(b) is the product of the step discounts on the path to b (gamma per step for
+  a plain POMDP; per action duration for a semi-MDP, ``model.step_discounts``),
 * mu0(b) = max(l0(b), 1/K sum gamma^Delta(b) U0(s_phi) - lambda)        (regularised upper bound),
 * rho(b, a) = 1/K sum_phi gamma^Delta(b) r(s_phi, a) - lambda,
 * l(b)  = max(l0(b),  max_a rho(b, a) + sum_z l(tau(b, a, z))),
@@ -135,10 +137,12 @@ class SearchResult:
 
 
 class _Node:
-    __slots__ = ("depth", "idx", "states", "weight", "l0", "l", "mu", "U", "parent", "rsum", "kids")
+    __slots__ = ("depth", "disc", "idx", "states", "weight", "l0", "l", "mu", "U", "parent", "rsum", "kids")
 
-    def __init__(self, depth: int, idx: np.ndarray, states: np.ndarray, weight: float, l0: float, u0: float, mu0: float, parent):
+    def __init__(self, depth: int, idx: np.ndarray, states: np.ndarray, weight: float, l0: float, u0: float, mu0: float, parent,
+                 disc: float = 1.0):
         self.depth = depth
+        self.disc = disc  # gamma^Delta(b): the product of the step discounts on the path from the root
         self.idx = idx
         self.states = states
         self.weight = weight
@@ -147,7 +151,7 @@ class _Node:
         self.mu = mu0
         self.U = u0
         self.parent = parent
-        self.rsum: np.ndarray | None = None  # (A,) 1/K sum gamma^depth r, unregularised
+        self.rsum: np.ndarray | None = None  # (A,) 1/K sum gamma^Delta(b) r, unregularised
         self.kids: list[list[_Node]] | None = None
 
 
@@ -268,7 +272,7 @@ class Despot:
         """Step all of b's scenarios under every action in one call; one child per (action, observation)."""
         model, opt = self.model, self.options
         k, n, na = opt.num_scenarios, len(b.idx), model.num_actions
-        gamma = model.discount
+        step_discount = np.asarray(model.step_discounts(), dtype=np.float64)
         rows = np.tile(np.arange(n), na)
         acts = np.repeat(np.arange(na, dtype=np.int64), n)
         u = self._streams[b.idx, b.depth][rows]
@@ -276,8 +280,7 @@ class Despot:
         obs = np.asarray(obs, dtype=np.int64)
         if np.any(obs < 0) or np.any(obs >= _OBS_LIMIT):
             raise ValueError("despot: observations must be integers in [0, 2**40)")
-        disc = gamma**b.depth
-        b.rsum = disc * np.bincount(acts, weights=rew, minlength=na) / k
+        b.rsum = b.disc * np.bincount(acts, weights=rew, minlength=na) / k
 
         keys, inv = np.unique(acts * _OBS_LIMIT + obs, return_inverse=True)
         inv = inv.reshape(-1)
@@ -287,11 +290,12 @@ class Despot:
         order = np.argsort(inv, kind="stable")
         inv, nxt, rows = inv[order], nxt[order], rows[order]
         child_idx = b.idx[rows]
+        child_disc = b.disc * step_discount[keys // _OBS_LIMIT]  # (g,) gamma^Delta of each child
         if depth < opt.max_depth:
             values = self._rollout(nxt, inv, g, child_idx, depth)
-            lsum = (gamma**depth) * np.bincount(inv, weights=values, minlength=g) / k
+            lsum = child_disc * np.bincount(inv, weights=values, minlength=g) / k
             ub = np.asarray(model.upper_bound(nxt), dtype=np.float64)
-            usum = (gamma**depth) * np.bincount(inv, weights=ub, minlength=g) / k
+            usum = child_disc * np.bincount(inv, weights=ub, minlength=g) / k
         else:
             lsum = np.zeros(g)
             usum = np.zeros(g)
@@ -303,7 +307,8 @@ class Despot:
             l0 = float(lsum[j])
             u0 = max(float(usum[j]), l0)
             mu0 = max(l0, u0 - lam) if depth < opt.max_depth else l0
-            child = _Node(depth, child_idx[sel], nxt[sel], (bounds[j + 1] - bounds[j]) / k, l0, u0 if depth < opt.max_depth else l0, mu0, b)
+            child = _Node(depth, child_idx[sel], nxt[sel], (bounds[j + 1] - bounds[j]) / k, l0, u0 if depth < opt.max_depth else l0, mu0, b,
+                          disc=float(child_disc[j]))
             kids[int(keys[j] // _OBS_LIMIT)].append(child)
         self._nodes += g
         b.kids = kids

@@ -4,10 +4,18 @@ One :class:`FeatureExtractor` per tracker turns each :class:`~tracker.types.Fram
 :class:`Features` record. It keeps the short history the features need:
 
 * the last target bounding box BB^i_{k-1} (kept for ``feature_memory_s`` after the target is lost),
-  against which the overlap ratio of eq. 28 is computed;
-* the per-frame median depth inside the target box while the target was seen, whose mean over the
-  window Delta T = ``depth_window_s`` ending at the last sighting is the reference depth
-  Z-bar^i of eq. 29.
+  against which the overlap ratio of eq. 28 is computed. The box is kept with the target's 3D
+  point and carried into each new frame by projecting that point with the frame's camera pose
+  (its size scaled by the change of depth): the head and the base move while the target is lost,
+  and a box left at its old pixels would test whatever the camera now looks at there. A box whose
+  point falls outside the new image carries no evidence, and a detection whose 3D point is not
+  nearer than that point (by lambda_depth) is beside or behind it, not over it;
+* the per-frame median depth inside the target box while the target was seen, whose median over
+  the window Delta T = ``depth_window_s`` ending at the last sighting is the reference depth
+  Z-bar^i of eq. 29. The paper averages; a median, because a target moving fast fills its
+  box with background for a frame or two (the box lags the object), and averaging those frames
+  in makes the reference deeper than the target, so that the target leaving looks like a
+  "depth drop" and an occluder.
 
 The extractor never raises on frame content: malformed detections and depth pixels are dropped
 and the reason is listed in :attr:`Features.rejected`.
@@ -117,6 +125,8 @@ class FeatureExtractor:
     def reset(self) -> None:
         """Forget the last target box and the depth history."""
         self._last_bbox: BBox | None = None
+        self._last_point: np.ndarray | None = None  # the target's map point when _last_bbox was seen
+        self._last_pose: np.ndarray | None = None  # the camera pose of that frame
         self._last_target_t: float | None = None
         self._last_t: float | None = None
         # (t, median depth in the target box) for frames where the target was detected.
@@ -169,12 +179,36 @@ class FeatureExtractor:
         p = (camera_pose(frame.q, self.head) @ p_cam)[:3]
         return p if np.all(np.isfinite(p)) else None
 
+    def _carried_box(self, bbox: BBox | None, frame: Frame) -> tuple[BBox | None, float]:
+        """The last target box as this frame's camera sees its point, and how much nearer (m) the point is now.
+
+        Without a 3D point (no depth at the sighting) the box stays where it was. A point behind
+        the camera or outside the image gives None: the camera no longer looks where the target was.
+        """
+        if bbox is None or self._last_point is None or self._last_pose is None:
+            return bbox, 0.0
+        pose = camera_pose(frame.q, self.head)
+        if np.allclose(pose, self._last_pose):
+            return bbox, 0.0
+        intr = frame.intrinsics
+        u0, v0, z0 = project(world_to_camera(self._last_point[None], self._last_pose), intr)
+        u1, v1, z1 = project(world_to_camera(self._last_point[None], pose), intr)
+        if not (np.isfinite(u1[0]) and np.isfinite(v1[0]) and z1[0] > 0.0 and z0[0] > 0.0):
+            return None, 0.0
+        scale = float(z0[0] / z1[0])
+        du, dv = float(u1[0] - u0[0]), float(v1[0] - v0[0])
+        cu, cv = 0.5 * (bbox[0] + bbox[2]) + du, 0.5 * (bbox[1] + bbox[3]) + dv
+        hw, hh = 0.5 * (bbox[2] - bbox[0]) * scale, 0.5 * (bbox[3] - bbox[1]) * scale
+        if not (0.0 <= cu < intr.width and 0.0 <= cv < intr.height):
+            return None, 0.0
+        return (cu - hw, cv - hh, cu + hw, cv + hh), float(z0[0] - z1[0])
+
     # ------------------------------------------------------------------ main
     def extract(self, frame: Frame) -> Features:
         """Theta for one frame (eq. 28-31), updating the history.
 
         theta_OR = (max_j OR^ij > lambda_OR) and no target; theta_Depth = (Delta Z > lambda_depth) and
-        no target, with Delta Z = mean target-box depth over Delta T - current median depth in the same
+        no target, with Delta Z = median target-box depth over Delta T - current median depth in the same
         box. The reference window is taken over the frames in which the target was seen, ending at the
         last sighting, so the occluder's own depth never dilutes it (the paper's window ends at k).
         """
@@ -194,17 +228,28 @@ class FeatureExtractor:
         best = max(targets, key=lambda d: d.score) if targets else None
         has_target = best is not None
 
-        # Last target box BB^i_{k-1}, forgotten feature_memory_s after the last sighting.
+        # Last target box BB^i_{k-1}, forgotten feature_memory_s after the last sighting, seen
+        # from this frame's camera; depth_shift: how much nearer the camera now is to its point.
         last_bbox = self._last_bbox
         if last_bbox is not None and self._last_target_t is not None:
             if t - self._last_target_t > self.cfg.feature_memory_s:
                 last_bbox = None
+        last_bbox, depth_shift = self._carried_box(last_bbox, frame)
+        pose = camera_pose(frame.q, self.head)
+        target_z = None  # optical depth of where the target was, from this camera
+        if last_bbox is not None and self._last_point is not None:
+            target_z = float(world_to_camera(self._last_point[None], pose)[0, 2])
 
         # eq. 28: overlap ratio against the last target box.
         max_or = 0.0
         occluding: Detection | None = None
         if last_bbox is not None:
             for det in others:
+                if target_z is not None and det.point is not None and (
+                    float(world_to_camera(np.asarray(det.point, dtype=np.float64)[None], pose)[0, 2])
+                    > target_z - self.cfg.lambda_depth
+                ):
+                    continue  # not in front of where the target was: beside or behind it, no occluder
                 r = overlap_ratio(det.bbox, last_bbox)
                 if r > max_or:
                     max_or, occluding = r, det
@@ -217,7 +262,7 @@ class FeatureExtractor:
             current_median = self._median_in(depth, last_bbox, intr)
             if current_median is not None:
                 with np.errstate(over="ignore", invalid="ignore"):
-                    reference = float(np.mean([z for _, z in self._depth_history]))
+                    reference = float(np.median([z for _, z in self._depth_history])) - depth_shift
                     delta_z = reference - current_median
                 if not math.isfinite(delta_z):
                     rejected.append("depth: reference depth overflowed; depth drop not computed")
@@ -241,12 +286,20 @@ class FeatureExtractor:
         self._last_t = float(t)
         if best is not None:
             self._last_bbox = best.bbox
+            self._last_pose = camera_pose(frame.q, self.head)
             self._last_target_t = float(t)
             z_target = self._median_in(depth, best.bbox, intr)
             if z_target is not None:
                 self._depth_history.append((float(t), z_target))
             while self._depth_history and self._depth_history[0][0] < t - self.cfg.depth_window_s:
                 self._depth_history.popleft()
+            # The box's 3D point at the window's median depth: the detection's own point comes from
+            # this frame's box, which a fast target fills with background.
+            self._last_point = None
+            if self._depth_history:
+                self._last_point = self._back_project(frame, best.bbox, float(np.median([z for _, z in self._depth_history])))
+            elif best.point is not None:
+                self._last_point = np.asarray(best.point, dtype=np.float64)
         elif last_bbox is None:
             self._last_bbox = None
             self._last_target_t = None
@@ -357,11 +410,18 @@ class OcclusionEvidence:
 
     Eq. 28-30 fire at the onset of an occlusion, from the last target box; once the robot moves
     that box means nothing, and the bare absence of the features would read as Disappearance.
-    So after a loss the depth test of eq. 29-30 is also applied at the pixel of the current
-    estimate (a reading nearer than the estimate by lambda_depth: something is in front), and
+    So after a loss the depth test of eq. 29-30 is also applied at the pixel of the point where
+    the target was last seen (a reading nearer than that point by lambda_depth: something is in
+    front of it), or of the current estimate before any sighting, and
     when the estimate is out of view, an occluder found at the onset or placed by the operator
     that lies on the line of sight keeps theta_OR up. The occluder found at the onset (x_occ,
     a sphere of ``estimated_occluder_radius``) is kept until the target is seen again.
+
+    The depth test looks at the last sighting, not at the estimate, because the estimate does not
+    stay put after a loss: the sensor model's negative information (eq. 13) removes the particles
+    the camera sees and keeps those behind the surfaces it measures, so the estimate sinks behind
+    whatever the target stood on or in front of, and that surface would then read as an occluder
+    (a target that left the view fast would look occluded).
 
     Args:
         config: the tracker configuration (sensor, context and agent sections).
@@ -375,9 +435,13 @@ class OcclusionEvidence:
         self.estimated: tuple[SphereOccluder, ...] = ()
 
     def update(self, features: Features, *, estimate: np.ndarray, pose: np.ndarray, frame: Frame,
-               markers: tuple[Occluder, ...]) -> Features:
-        """The features with the persistent evidence added; then the found occluders are updated."""
-        features = self._persist(features, estimate, pose, frame, markers)
+               markers: tuple[Occluder, ...], last_seen: np.ndarray | None = None) -> Features:
+        """The features with the persistent evidence added; then the found occluders are updated.
+
+        Args:
+            last_seen: (3,) where the target was last seen (confirmed), or None before any sighting.
+        """
+        features = self._persist(features, estimate, pose, frame, markers, last_seen)
         if features.target:
             self.estimated = ()
         elif features.occluder_point is not None and (features.overlap or features.depth_drop):
@@ -386,14 +450,16 @@ class OcclusionEvidence:
         return features
 
     def _persist(self, features: Features, est: np.ndarray, pose: np.ndarray, frame: Frame,
-                 markers: tuple[Occluder, ...]) -> Features:
+                 markers: tuple[Occluder, ...], last_seen: np.ndarray | None) -> Features:
         if features.target:
             return features
         cfg = self.config
         depth_drop, overlap = features.depth_drop, features.overlap
+        probe = est if last_seen is None else np.asarray(last_seen, dtype=np.float64)
+        probe_in_view = bool(in_fov(probe[None], pose, frame.intrinsics, cfg.sensor)[0])
         in_view = bool(in_fov(est[None], pose, frame.intrinsics, cfg.sensor)[0])
-        if in_view and frame.depth is not None and frame.depth.shape == (frame.intrinsics.height, frame.intrinsics.width):
-            pc = world_to_camera(est[None], pose)[0]
+        if probe_in_view and frame.depth is not None and frame.depth.shape == (frame.intrinsics.height, frame.intrinsics.width):
+            pc = world_to_camera(probe[None], pose)[0]
             u, v, _ = project(pc, frame.intrinsics)
             u, v = int(u), int(v)
             r = cfg.agent.estimate_depth_window_px

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .people import PERSON_OCCLUDER
 from .types import BoxOccluder, Occluder, SphereOccluder
 
 __all__ = ["SceneOccluders"]
@@ -47,5 +48,5 @@ class SceneOccluders:
 
     def occluder_points(self) -> np.ndarray:
         """(K, 3) x_occ of eq. 36: the centres of the markers and of the found occluders."""
-        points = [np.asarray(o.center) for o in self.markers + self.estimated + self.people if o.name != "person"]
+        points = [np.asarray(o.center) for o in self.markers + self.estimated + self.people if o.name != PERSON_OCCLUDER]
         return np.array(points).reshape(-1, 3)

@@ -4,7 +4,9 @@
 lost, the person seen near where it was last seen is taken as the one who has it
 (:class:`TakerTracker`). The Disappearance prediction (eq. 37), the Search executor and the
 planner use this person only; people elsewhere in the room had nothing to do with it. Every
-person seen also hides what stands behind them (:func:`person_occluders`).
+person seen also hides what stands behind them (:func:`person_occluders`), for as long as they
+stand in the line of sight: :class:`PersonTracks` gives each person seen a velocity, from which
+the planner's action models (:mod:`tracker.action_models`) tell a passer-by from furniture.
 """
 
 from __future__ import annotations
@@ -14,14 +16,17 @@ import numpy as np
 from .config import AgentConfig
 from .types import BoxOccluder
 
-__all__ = ["TakerTracker", "person_occluders"]
+__all__ = ["TakerTracker", "PersonTracks", "person_occluders", "PERSON_OCCLUDER"]
+
+PERSON_OCCLUDER = "person"
+"""The name of the occluder boxes of :func:`person_occluders`: people move, the rest of a scene does not."""
 
 
 def person_occluders(people: np.ndarray, cfg: AgentConfig) -> tuple[BoxOccluder, ...]:
     """One upright box per person seen (``person_radius`` x ``person_height``), standing on the floor."""
     r, h = cfg.person_radius, cfg.person_height
     return tuple(
-        BoxOccluder(center=(float(p[0]), float(p[1]), h / 2), size=(2 * r, 2 * r, h), name="person") for p in people
+        BoxOccluder(center=(float(p[0]), float(p[1]), h / 2), size=(2 * r, 2 * r, h), name=PERSON_OCCLUDER) for p in people
     )
 
 
@@ -69,3 +74,38 @@ class TakerTracker:
         if self._taker is None or t - self._taker_t > cfg.taker_memory_s:
             return np.zeros((0, 3))  # unseen for a while: scan for them again (and re-associate)
         return self._taker[None].copy()
+
+
+class PersonTracks:
+    """A velocity for every person seen, by nearest-neighbour association between frames.
+
+    A person seen this frame is the one of the previous frame nearest to them within
+    ``person_radius + taker_speed dt``; their velocity is the finite difference blended with
+    weight ``velocity_smoothing`` into the previous one (zero for a new person).
+
+    Args:
+        cfg: the agent section (person_radius, taker_speed, velocity_smoothing).
+    """
+
+    def __init__(self, cfg: AgentConfig) -> None:
+        self.cfg = cfg
+        self._last = np.zeros((0, 6))
+        self._last_t: float | None = None
+
+    def update(self, people: np.ndarray, t: float) -> np.ndarray:
+        """(P, 6) this frame's people: position (x, y, z) and velocity (vx, vy, vz) in ``map``."""
+        cfg = self.cfg
+        people = np.asarray(people, dtype=np.float64).reshape(-1, 3)
+        out = np.zeros((len(people), 6))
+        out[:, :3] = people
+        dt = 0.0 if self._last_t is None else t - self._last_t
+        if dt > 0.0 and len(people) and len(self._last):
+            d = np.hypot(people[:, None, 0] - self._last[None, :, 0], people[:, None, 1] - self._last[None, :, 1])
+            near = np.argmin(d, axis=1)
+            match = d[np.arange(len(people)), near] <= cfg.person_radius + cfg.taker_speed * dt
+            prev = self._last[near]
+            a = cfg.velocity_smoothing
+            v = (1.0 - a) * prev[:, 3:] + a * (people - prev[:, :3]) / dt
+            out[:, 3:] = np.where(match[:, None], v, 0.0)
+        self._last, self._last_t = out, t
+        return out.copy()

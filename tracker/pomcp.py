@@ -84,6 +84,7 @@ class Pomcp:
         self.model = model
         self.options = options
         self.rng = rng
+        self._step_discount = np.asarray(model.step_discounts(), dtype=np.float64)
 
     def search(self, belief: StateParticles | np.ndarray) -> SearchResult:
         """Run simulations from the belief; the result's trials count simulations, bounds are max/min Q."""
@@ -144,7 +145,7 @@ class Pomcp:
             future = self._rollout(s2, depth + 1)
         else:
             future = self._simulate(s2, child, depth + 1)
-        ret = float(r[0]) + model.discount * future
+        ret = float(r[0]) + self._step_discount[a] * future
         node.n += 1
         node.n_a[a] += 1
         node.q[a] += (ret - node.q[a]) / node.n_a[a]
@@ -167,7 +168,7 @@ class Pomcp:
                 a = int(np.asarray(model.default_policy(s, zero, 1))[0])
             s, r, _ = model.step(s, self.rng.random(1), a)
             total += scale * float(r[0])
-            scale *= model.discount
+            scale *= self._step_discount[a]
         if tail:
             total += scale * float(np.asarray(model.tail_value(s))[0])
         return total

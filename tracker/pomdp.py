@@ -6,11 +6,13 @@ action, :meth:`POMDPModel.step` returns the same next states, rewards and observ
 Everything is vectorised over a leading batch axis (scenarios, particles); there is no per-state
 Python call on a solver's hot path.
 
-Three parts of a model are optional, declared on :class:`POMDPModel` with neutral defaults in
+Four parts of a model are optional, declared on :class:`POMDPModel` with neutral defaults in
 :class:`ModelDefaults`: terminal states (``has_terminal_states``, ``is_terminal``), the exact value
-of a blind tail policy (``tail_value``, for truncated rollouts), and the exact return of the
+of a blind tail policy (``tail_value``, for truncated rollouts), the exact return of the
 default policy computed without stepping (``default_policy_value``, which RockSample has; the
-solvers then use it instead of a rollout).
+solvers then use it instead of a rollout), and a discount per action (``step_discounts``: a
+semi-MDP whose actions last different times discounts each step by its action's duration; the
+default is ``discount`` for every action).
 
 The lower bound of a node is the value of a *belief-based* default policy: the model maps a group
 of scenarios (the particles of one node) to one action for the whole group, so the rollout is a
@@ -91,6 +93,10 @@ class POMDPModel(Protocol):
         """(B,) the default policy's exact return from each row, or None to roll it out."""
         ...
 
+    def step_discounts(self) -> np.ndarray:
+        """(num_actions,) the factor that discounts what follows each action (a semi-MDP step)."""
+        ...
+
 
 class ModelDefaults:
     """The optional parts of :class:`POMDPModel` with their neutral defaults; models inherit and override."""
@@ -108,6 +114,10 @@ class ModelDefaults:
     def default_policy_value(self, states: np.ndarray, groups: np.ndarray, num_groups: int) -> np.ndarray | None:
         """No closed form: the solvers roll the default policy out."""
         return None
+
+    def step_discounts(self) -> np.ndarray:
+        """Every action discounts by ``discount`` (one step, one factor)."""
+        return np.full(self.num_actions, self.discount)
 
 
 def search_budget(planner, seconds: float) -> tuple[float | None, int]:
@@ -183,11 +193,13 @@ def rollout_values(
         random_streams: (M, T) the scenarios' random numbers for depths Delta..Delta+T-1.
 
     Returns:
-        (M,) sum_t gamma^t r_t, discounted from the start depth (DESPOT's per-scenario L0).
+        (M,) sum_t (prod_{t' < t} gamma_{a_t'}) r_t, discounted from the start depth (DESPOT's
+        per-scenario L0); gamma_a is ``model.step_discounts()[a]``, gamma for a plain POMDP.
     """
     m, horizon = random_streams.shape
     values = np.zeros(m)
-    scale = 1.0
+    scale = np.ones(m)
+    step_discount = model.step_discounts()
     rows = np.arange(m)
     s, g = states, groups
     has_terminal = model.has_terminal_states
@@ -195,11 +207,11 @@ def rollout_values(
         actions = np.asarray(model.default_policy(s, g, num_groups), dtype=np.int64)[g]
         s, r, _ = model.step(s, random_streams[rows, t], actions)
         values[rows] += scale * r
-        scale *= model.discount
+        scale *= step_discount[actions]
         if has_terminal:
             live = ~model.is_terminal(s)
             if not live.all():
-                rows, s, g = rows[live], s[live], g[live]
+                rows, s, g, scale = rows[live], s[live], g[live], scale[live]
                 if len(rows) == 0:
                     return values
     if tail:

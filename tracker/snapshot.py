@@ -41,6 +41,10 @@ class Snapshot:
         failed: the agent declared Irrecoverable (target lost for too long) and stopped.
         events: short human-readable notes from this cycle (replans, refusals, faults).
         taker: (1, 3) position of the person believed to carry the target (section 1), or (0, 3).
+        relocation: (3, 2) the planner's action models at its last decision, rows indexed by
+            :class:`~tracker.types.Action` (Track, Search, ActiveMove): the probability that the
+            action re-locates the target and its expected duration in seconds
+            (:mod:`tracker.action_models`); NaN for a method that computes none.
     """
 
     t: float
@@ -64,3 +68,4 @@ class Snapshot:
     failed: bool = False
     events: tuple[str, ...] = field(default_factory=tuple)
     taker: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    relocation: np.ndarray = field(default_factory=lambda: np.full((3, 2), np.nan))

@@ -40,8 +40,11 @@ __all__ = [
     "load_shards",
 ]
 
-SCENARIOS = ("occlusion", "disappearance", "out_of_fov", "mixed", "people_open_space")
-"""The committed scenarios the report covers."""
+SCENARIOS = ("occlusion", "disappearance", "out_of_fov", "mixed", "people_open_space",
+             "passersby", "corner_occlusion", "carried_off")
+"""The committed scenarios the report covers. The last three are where waiting (``passersby``), moving
+(``corner_occlusion``) and searching (``carried_off``) should each win (issue #13); like every cell outside
+the primary comparisons they get the preset's ``trials`` seeds."""
 
 PRIMARY_SCENARIOS = ("mixed", "occlusion")
 """Scenarios of the pre-registered primary comparisons."""

@@ -193,7 +193,8 @@ def _carry_away(ctx: SimContext, params) -> Task:
     speed = _rv(params, "speed_mps", rng, world.people[person].speed)
     pickup_s = params["pickup_s"].sample(rng)
     putdown_s = params["putdown_s"].sample(rng)
-    yield from _pick_up(ctx, person, speed, pickup_s)
+    if ctx.carrier != person:  # a person already carrying it (after pick_up and a walk) carries it on
+        yield from _pick_up(ctx, person, speed, pickup_s)
     start = ctx.state.people_xy[person].copy()
     goal = _carry_destination(ctx, person, params, start)
     ctx.log(f"{world.people[person].name} carries the target to ({goal[0]:.2f}, {goal[1]:.2f})")
@@ -205,6 +206,50 @@ def _walk(ctx: SimContext, params) -> Task:
     person = ctx.world.person_index(params["person"])
     speed = _rv(params, "speed_mps", ctx.scenario_rng, ctx.world.people[person].speed)
     for wp in params["waypoints"]:
+        yield from _walk_to(ctx, person, wp, speed)
+
+
+def _pass_by(ctx: SimContext, params) -> Task:
+    """Passers-by: every ``interval_s`` (start to start) one of ``people`` not walking already,
+    drawn at random, walks the lane from the end nearer to them to the other end (both ends moved
+    ``offset_m`` sideways, drawn per pass) at ``speed_mps`` (drawn per pass), and stays there until
+    drawn again. Several may be under way at once; ``passes`` = 0 goes on until the run ends."""
+    world, rng = ctx.world, ctx.scenario_rng
+    people = [world.person_index(n) for n in params["people"]]
+    a, b = (np.asarray(q, dtype=np.float64) for q in params["lane"])
+    along = (b - a) / float(np.hypot(*(b - a)))
+    normal = np.array([-along[1], along[0]])
+    limit = int(params["passes"])
+    walking: dict[int, Task] = {}
+    started = 0
+    next_at = ctx.time
+    while True:
+        for i in list(walking):
+            try:
+                next(walking[i])
+            except StopIteration:
+                del walking[i]
+        if limit and started >= limit and not walking:
+            return
+        if (not limit or started < limit) and ctx.time >= next_at:
+            free = [i for i in people if i not in walking]
+            if free:
+                person = free[int(rng.integers(len(free)))]
+                speed = params["speed_mps"].sample(rng)
+                off = params["offset_m"].sample(rng)
+                here = ctx.state.people_xy[person]
+                start, end = (a, b) if np.hypot(*(here - a)) <= np.hypot(*(here - b)) else (b, a)
+                path = [start + off * normal, end + off * normal]
+                walking[person] = _walk_path(ctx, person, path, speed)
+                started += 1
+                ctx.log(f"{world.people[person].name} passes by ({path[0][0]:.2f}, {path[0][1]:.2f}) -> "
+                        f"({path[1][0]:.2f}, {path[1][1]:.2f}) at {speed:.2f} m/s")
+                next_at = ctx.time + params["interval_s"].sample(rng)
+        yield
+
+
+def _walk_path(ctx: SimContext, person: int, path, speed: float) -> Task:
+    for wp in path:
         yield from _walk_to(ctx, person, wp, speed)
 
 
@@ -321,6 +366,8 @@ def run_action(ctx: SimContext, action: ActionSpec) -> Task:
         return _orbit_target(ctx, p)
     if k == "move_target":
         return _move_target_along(ctx, np.asarray([p["to"]], dtype=np.float64), p["speed_mps"].sample(rng))
+    if k == "pass_by":
+        return _pass_by(ctx, p)
     if k in ("hide_target", "show_target"):
         def toggle() -> Task:
             ctx.state.target_present = k == "show_target"

@@ -36,9 +36,9 @@ __all__ = [
 ]
 
 ActionKind = Literal["walk", "pick_up", "put_down", "carry_away", "slide_box", "move_box", "orbit_target",
-                     "move_target", "hide_target", "show_target"]
+                     "move_target", "hide_target", "show_target", "pass_by"]
 ACTION_KINDS: tuple[str, ...] = ("walk", "pick_up", "put_down", "carry_away", "slide_box", "move_box",
-                                 "orbit_target", "move_target", "hide_target", "show_target")
+                                 "orbit_target", "move_target", "hide_target", "show_target", "pass_by")
 
 
 @dataclass(frozen=True)
@@ -192,6 +192,27 @@ def parse_action(t: TableReader, world: World) -> ActionSpec:
     elif kind == "move_target":
         p["to"] = t.vector("to", 3)
         p["speed_mps"] = t.random("speed_mps", 1.0, min=0.01)
+    elif kind == "pass_by":
+        names = t.raw("people")
+        if not isinstance(names, (list, tuple)) or not names or not all(isinstance(n, str) for n in names):
+            t.fail("people", f"expected a non-empty list of person names, got {names!r}")
+        known = [x.name for x in world.people]
+        for nm in names:
+            if nm not in known:
+                t.fail("people", f"world {world.name!r} has no person {nm!r} (has {known})")
+        if len(set(names)) != len(names):
+            t.fail("people", f"names must be unique, got {list(names)}")
+        p["people"] = tuple(names)
+        lane = t.points("lane", 2)
+        if len(lane) != 2:
+            t.fail("lane", f"expected the walkway's two ends [[x0, y0], [x1, y1]], got {len(lane)} points")
+        if math.hypot(lane[1][0] - lane[0][0], lane[1][1] - lane[0][1]) < 0.5:
+            t.fail("lane", f"the walkway's ends must be at least 0.5 m apart, got {[list(q) for q in lane]}")
+        p["lane"] = lane
+        p["interval_s"] = t.random("interval_s", {"uniform": [4.0, 10.0]}, min=0.1)
+        p["speed_mps"] = t.random("speed_mps", {"uniform": [1.0, 1.6]}, min=0.05, max=3.0)
+        p["offset_m"] = t.random("offset_m", 0.0, min=-2.0, max=2.0)
+        p["passes"] = t.integer("passes", 0, min=0)
     return ActionSpec(kind, p)
 
 
@@ -294,5 +315,8 @@ def check_scenario_world(scenario: Scenario, world: World) -> None:
     for where, a in actions:
         if "person" in a.params and a.params["person"] not in people:
             raise SimulationFileError(f"{src}: {where}.person: world {world.name!r} has no person {a.params['person']!r}")
+        for nm in a.params.get("people", ()):
+            if nm not in people:
+                raise SimulationFileError(f"{src}: {where}.people: world {world.name!r} has no person {nm!r}")
         if "box" in a.params and a.params["box"] not in boxes:
             raise SimulationFileError(f"{src}: {where}.box: world {world.name!r} has no movable box {a.params['box']!r}")
