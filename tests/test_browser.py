@@ -2,8 +2,9 @@
 
 The whole demo runs in-process (simulator, agent, runner, dashboard on a free port); the browser
 loads the page, sees the scene nodes, clicks Stop, chooses ActiveMove, has a bad marker refused
-with a notification, and an action from a second browser shows in the first. A screenshot taken
-during the scenario's occlusion is saved as a test artifact (``$ACTIVETRACK_ARTIFACTS`` or
+with a notification, and an action from a second browser shows in the first; at 1600x900 what an
+operator needs (Stop, Override, the action, the context bars) is on screen without scrolling. A
+screenshot at 1600x900 taken during the scenario's occlusion is saved as a test artifact (``$ACTIVETRACK_ARTIFACTS`` or
 pytest's tmp dir); with ``ACTIVETRACK_SCREENSHOT=docs/dashboard.png`` it is written there too
 (this is how the README's picture is made)::
 
@@ -29,7 +30,7 @@ from playwright.sync_api import sync_playwright  # noqa: E402
 from tracker.types import Action, Command, Context  # noqa: E402
 from webui._panels import PanelOptions  # noqa: E402
 from webui.dashboard import DashboardOptions  # noqa: E402
-from webui.demo import build_demo  # noqa: E402
+from webui.demo import DEMO_SLOT_S, build_demo  # noqa: E402
 
 CHROMIUM = os.environ.get("ACTIVETRACK_CHROMIUM", "/usr/bin/chromium")
 LAUNCH_ARGS = [
@@ -54,7 +55,8 @@ def demo():
         raise RuntimeError(f"chromium not found at {CHROMIUM}: install it with `apt-get install -y chromium`")
     # Gentle display rates: the browser renders WebGL in software on a shared 2-core machine.
     options = DashboardOptions(max_update_hz=5.0, panels=PanelOptions(image_period_s=0.5, plot_period_s=1.0))
-    app = build_demo(scenario="occlusion", seed=0, port=0, options=options)
+    # No tour while the tests run (each would see a new agent at a switch); the screenshot turns it on.
+    app = build_demo(seed=0, port=0, options=options, slot_s=0.0)   # the tour, starting with occlusion
     yield app
     app.close()
 
@@ -133,12 +135,13 @@ def test_page_connects_and_shows_particles_and_frustums(demo, page, tmp_path_fac
             occluded.set()
 
     demo.simulation.set_speed(float("inf"))
+    demo.simulation.slot_s = DEMO_SLOT_S   # the demo's tour, so that the picture shows its next-event clock
     demo.simulation.reset()   # from the start: the scenario's box slides in after ~5 s of tracking
     demo.runner.add_listener(pause_at_occlusion)
     assert occluded.wait(120), "the occlusion scenario never reached an occlusion"
     demo.simulation.set_speed(1.0)
     try:
-        page.set_viewport_size({"width": 1400, "height": 900})
+        page.set_viewport_size({"width": 1600, "height": 900})
         hide = page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
         frame = demo.agent.last_snapshot.t
         page.wait_for_function("document.body.innerText.includes('t = %.1f s')" % frame,
@@ -149,12 +152,43 @@ def test_page_connects_and_shows_particles_and_frustums(demo, page, tmp_path_fac
         hide.evaluate("e => e.remove()")
         page.set_viewport_size({"width": 900, "height": 650})
     finally:
+        demo.simulation.slot_s = 0.0
         demo.simulation.set_paused(False)
     assert shot.stat().st_size > 10_000
     target = os.environ.get("ACTIVETRACK_SCREENSHOT")
     if target:
         Path(target).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(shot, target)
+
+
+def test_operator_state_is_on_screen_at_1600x900_without_scrolling(demo, browser):
+    """Stop, Override, the action, the context bars (with the re-location models) and the legend are in view
+    of a 1600x900 window as it opens; the camera, plots and metrics are in folders below."""
+    big = open_page(browser, demo.url, width=1600, height=900)
+    try:
+        wait_node(big, "/robot")
+        big.wait_for_function("document.body.innerText.includes('Re-locates the target')", timeout=60_000, polling=100)
+        # The panels' HTML is replaced at every update: measure it in one go, in the page.
+        boxes = big.evaluate("""sels => Object.fromEntries(sels.map(s => {
+            const e = document.querySelector(s); if (!e) return [s, null];
+            const r = e.getBoundingClientRect(); return [s, {x: r.x, y: r.y, width: r.width, height: r.height}]; }))""",
+                             [".action-panel", ".context-belief", ".relocation", ".theta"])
+        boxes.update({
+            "STOP": big.get_by_role("button", name="STOP", exact=True).bounding_box(),
+            "Override": big.get_by_label("Override").bounding_box(),
+            "next event": big.get_by_text("Next event", exact=False).first.bounding_box(),
+        })
+        for what, box in boxes.items():
+            assert box is not None and box["height"] > 0, what
+            assert 0 <= box["y"] and box["y"] + box["height"] <= 900 and box["x"] + box["width"] <= 1600, (what, box)
+        assert big.evaluate("window.scrollY") == 0
+        body = big.inner_text("body")
+        for folder in ("3D view legend", "Camera", "Plots (last minute)", "Metrics", "Teleop (hold to move)"):
+            assert folder in body, folder
+        for item in ("candidate views", "particles", "estimate", "taker", "true target"):
+            assert item in body, item
+    finally:
+        big.close()
 
 
 def test_active_move_override_changes_the_agents_action(demo, page):

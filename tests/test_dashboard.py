@@ -23,7 +23,7 @@ from tracker.types import (Action, CameraIntrinsics, Command, Detection, Frame, 
                            WorldMap)
 from webui._controls import ray_floor_point
 from webui._panels import belief_html, draw_camera_image
-from webui._scene import colormap, utility_colors, weight_colors
+from webui._scene import DETECTION_COLORS, SCENE_COLORS, UTILITY_ANCHORS, colormap, utility_colors, weight_colors
 from webui.dashboard import Dashboard, cycle_record
 
 TARGET = np.array([2.0, 0.0, 0.8])
@@ -111,14 +111,27 @@ def test_weight_colours_follow_the_colour_map_by_relative_weight():
     w = np.array([0.0, 1.0, 3.0, 6.0]) / 10.0  # relative to the max: 0, 1/6, 1/2, 1
     c = weight_colors(w)
     assert c.dtype == np.uint8
-    assert c[0].tolist() == [40, 40, 150]            # zero weight: first anchor
-    assert c[3].tolist() == [230, 30, 30]            # heaviest: last anchor
-    assert c[2].tolist() == [140, 195, 130]          # half way between anchors 1 and 2
-    assert c[1].tolist() == [35, 105, 185]           # half way between anchors 0 and 1
-    assert weight_colors(np.full(3, 1 / 3)).tolist() == [[230, 30, 30]] * 3
+    assert c[0].tolist() == [250, 215, 60]           # zero weight: first anchor (yellow)
+    assert c[3].tolist() == [120, 0, 20]             # heaviest: last anchor (dark red)
+    assert c[2].tolist() == [228, 90, 35]            # half way between anchors 1 and 2
+    assert c[1].tolist() == [248, 178, 50]           # half way between anchors 0 and 1
+    assert weight_colors(np.full(3, 1 / 3)).tolist() == [[120, 0, 20]] * 3
     u = utility_colors(np.array([-2.0, 5.0, 1.5]))
-    assert u[0].tolist() == [40, 40, 150] and u[1].tolist() == [230, 30, 30]
-    assert u[2].tolist() == colormap(np.array([0.5]))[0].tolist()
+    assert u[0].tolist() == [200, 230, 200] and u[1].tolist() == [0, 68, 27]   # light green -> dark green
+    assert u[2].tolist() == colormap(np.array([0.5]), UTILITY_ANCHORS)[0].tolist()
+
+
+def test_particle_and_candidate_colour_maps_cannot_be_confused():
+    """No colour of the particles' map is within 100 (RGB distance) of any colour of the candidates' map."""
+    x = np.linspace(0.0, 1.0, 256)
+    particles = weight_colors(x).astype(float)
+    candidates = utility_colors(x).astype(float)
+    gap = np.linalg.norm(particles[:, None] - candidates[None], axis=2).min()
+    assert gap > 100.0, gap
+    # Neither map runs through the estimate's, the taker's or the true target's colour.
+    for key in ("estimate", "taker", "true_target"):
+        c = np.array(SCENE_COLORS[key], float)
+        assert np.linalg.norm(particles - c, axis=1).min() > 60 and np.linalg.norm(candidates - c, axis=1).min() > 60, key
 
 
 def test_belief_bars_mark_the_argmax_with_bar_widths():
@@ -135,8 +148,16 @@ def test_camera_image_draws_detection_boxes_scaled_up():
     img = draw_camera_image(frame, min_width=320)
     assert img.shape == (240, 320, 3)
     # Box (10,20)-(30,40) at scale 2 -> left edge at x = 20, from y = 40 to 79; the target colour is green.
-    assert img[60, 20].tolist() == [60, 220, 60]
+    green = list(DETECTION_COLORS["target"])
+    assert img[60, 20].tolist() == green
     assert img[60, 40].tolist() == [0, 0, 0]  # inside the box stays the image
+    # The label sits above the box: black text on a filled patch of the box's colour (readable on any image).
+    strip = img[40 - 14:40, 20:60].reshape(-1, 3)
+    is_green = (strip == green).all(axis=1)
+    assert is_green.mean() > 0.5 and ((strip < 60).all(axis=1) & ~is_green).sum() > 10
+    # A frame without any image says so.
+    blank = draw_camera_image(Frame(0.0, RobotConfiguration(), intr, ()), min_width=320)
+    assert blank.shape == (240, 320, 3) and (blank > 200).all(axis=2).sum() > 50   # white text on black
 
 
 # ------------------------------------------------------------------------------- scene handles
@@ -164,7 +185,7 @@ def test_scene_holds_the_expected_nodes_and_updates_them_in_place(rig, server):
     # Colours of the drawn cloud follow this cycle's weights.
     w = snap.weights
     np.testing.assert_array_equal(particles.colors, weight_colors(w))
-    assert particles.colors[int(np.argmax(w))].tolist() == [230, 30, 30]
+    assert particles.colors[int(np.argmax(w))].tolist() == [120, 0, 20]
     np.testing.assert_allclose(dash.scene.estimate.position, snap.estimate)
     # The target detection's 3D point is drawn (green).
     assert dash.scene.detections.visible
@@ -185,8 +206,8 @@ def test_q_star_ghost_and_candidates_coloured_by_utility(server):
     r = vtf.SO3(np.asarray(dash.scene.q_star.wxyz)).as_matrix()
     np.testing.assert_allclose(r[:, 2], [0, -1, 0], atol=1e-9)  # theta = -90 deg: looks along -y
     np.testing.assert_allclose(dash.scene.candidates.points[:, :2], cands[:, :2])
-    assert dash.scene.candidates.colors[0].tolist() == [230, 30, 30]   # best utility
-    assert dash.scene.candidates.colors[1].tolist() == [40, 40, 150]   # worst
+    assert dash.scene.candidates.colors[0].tolist() == [0, 68, 27]     # best utility: dark green
+    assert dash.scene.candidates.colors[1].tolist() == [200, 230, 200]  # worst: light green
     dash.update(replace(snap, q_star=None, candidates=np.zeros((0, 5)), candidate_utility=np.zeros(0)))
     assert not dash.scene.q_star.visible and not dash.scene.candidates.visible
     dash.close()

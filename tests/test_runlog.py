@@ -47,6 +47,7 @@ def make_snapshot(k: int, rng: np.random.Generator, *, t: float | None = None, b
         stopped=k % 2 == 0,
         failed=failed,
         events=(f"event {k}",),
+        relocation=np.array([[0.1 * (k % 10), 2.5], [np.nan, np.nan], [0.4, 6.0 + k]]),
     )
 
 
@@ -81,6 +82,7 @@ def test_round_trip_of_n_cycles(tmp_path):
         assert r.detections == s.detections and r.occluders == s.occluders
         assert r.num_particles == 40 and r.num_candidates == 3 and r.best_utility == 0.7
         assert r.cycle_latency_s == s.cycle_latency_s and r.stopped == s.stopped and r.events == s.events
+        np.testing.assert_array_equal(r.relocation, s.relocation)   # NaN where the method computes none
         assert np.array_equal(gr.target_position, g["target_position"]) and gr.target_visible == g["target_visible"]
         assert gr.data == {"people": [[1.0, 2.0, 0.0]]}
     # Frames: no images by default; inf and NaN ranges both come back as NaN ("no return").
@@ -120,7 +122,7 @@ def test_a_logged_cycle_gives_the_metrics_the_same_record_as_the_live_one(tmp_pa
 def test_images_when_asked(tmp_path):
     """RGB (lossless PNG) comes back pixel for pixel, depth (16UC1) to the millimetre with its unknown pixels
     (NaN, beyond 65.535 m) as NaN; without ``include_images`` there are none, and the replay says so."""
-    from webui.replay import load_cycles, replay_notes
+    from webui.replay import NO_IMAGES_NOTE, load_cycles, replay_notes
 
     rng = np.random.default_rng(2)
     s = make_snapshot(0, rng)
@@ -137,11 +139,12 @@ def test_images_when_asked(tmp_path):
     assert np.isnan(run.depth[0].pixels[5, 6]) and np.isnan(run.depth[0].pixels).sum() == 2
     replayed = load_cycles(run)[0].frame
     assert np.array_equal(replayed.rgb, rgb) and replay_notes(run) == []
-    with RunLogWriter(tmp_path / "none.mcap") as w:
+    with RunLogWriter(tmp_path / "none.mcap", camera_preview=False) as w:
         w.write_cycle(s, frame)
     run = read_run(tmp_path / "none.mcap", with_images=True)
-    assert not run.rgb and not run.depth and not run.images_logged and load_cycles(run)[0].frame.rgb is None
-    assert replay_notes(run) == ["camera images were not logged (record with images to see what the robot saw)"]
+    assert not run.rgb and not run.depth and not run.preview and not run.images_logged
+    assert load_cycles(run)[0].frame.rgb is None and run.metadata["camera_preview"] == "off"
+    assert replay_notes(run) == [NO_IMAGES_NOTE] and "not logged" in NO_IMAGES_NOTE
 
 
 def test_torn_file_reads_as_a_prefix(tmp_path):

@@ -34,6 +34,8 @@ import numpy as np
 from tracker.snapshot import Override
 from tracker.types import BoxOccluder, Command, InvalidInputError, Occluder, SphereOccluder
 
+from ._scene import SCENE_COLORS
+
 __all__ = ["ControlOptions", "ControlsView", "SimulationControl", "OVERRIDE_CHOICES", "ray_floor_point"]
 
 log = logging.getLogger(__name__)
@@ -88,6 +90,10 @@ class SimulationControl(Protocol):
     def reset(self) -> None: ...
 
     def load(self, world: str, scenario: str) -> None: ...
+
+    def schedule(self, t: float) -> str:
+        """Markdown for the dashboard's next-event clock at simulated time ``t`` (s)."""
+        ...
 
 
 def ray_floor_point(origin: Sequence[float], direction: Sequence[float]) -> np.ndarray | None:
@@ -370,15 +376,16 @@ class ControlsView:
     # ----------------------------------------------------------------------------- stop
     def stop(self, client: Any = None) -> None:
         """The big Stop: latch the agent's stop and zero the robot's command right now (any client may)."""
-        self.release_teleop()
+        # The stop first, before anything that could wait (teleop release, notifications).
         self._call(client, "stop", lambda a: a.request_stop("operator stop (dashboard)"), guarded=False)
-        if self.agent.safety.send_stop is not None:
-            return  # the runner wired the safety layer: request_stop sent the zero command already
-        try:
-            # Do not wait for the next cycle: the robot gets a zero command at once.
-            self._runner.robot.command(Command.stop())
-        except Exception:  # noqa: BLE001
-            log.exception("could not send the immediate stop")
+        if self.agent.safety.send_stop is None:
+            try:
+                # Do not wait for the next cycle: the robot gets a zero command at once.
+                self._runner.robot.command(Command.stop())
+            except Exception:  # noqa: BLE001
+                log.exception("could not send the immediate stop")
+        # (with send_stop wired by the runner, request_stop sent the zero command already)
+        self.release_teleop()
 
     # ------------------------------------------------------------------------- override
     def _on_override(self, event: Any) -> None:
@@ -533,10 +540,10 @@ class ControlsView:
                     node = "/markers/" + "".join(c if c.isalnum() or c in "_-" else "_" for c in name)
                     gizmo = scene.add_transform_controls(node, scale=0.5, position=center, disable_rotations=True)
                     if isinstance(occ, BoxOccluder):
-                        shape = scene.add_box(node + "/shape", color=(240, 120, 40), dimensions=tuple(occ.size),
+                        shape = scene.add_box(node + "/shape", color=SCENE_COLORS["marker"], dimensions=tuple(occ.size),
                                               opacity=0.6)
                     else:
-                        shape = scene.add_icosphere(node + "/shape", radius=float(occ.radius), color=(240, 120, 40),
+                        shape = scene.add_icosphere(node + "/shape", radius=float(occ.radius), color=SCENE_COLORS["marker"],
                                                     opacity=0.6)
                     gizmo.on_update(self._on_drag(name))
                     self.markers[name] = (gizmo, shape)

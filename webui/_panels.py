@@ -1,8 +1,13 @@
 """The dashboard's read-only panels: context belief, action, Theta, camera image, time plots, metrics.
 
 All elements are created once on the server-level GUI (every browser sees the same panels) and
-updated by assigning to their handles. The time plots follow the paper's time analysis (fig. 6):
-distance to the target, the context belief b(s) (eq. 22-23) and the action over the last minute.
+updated by assigning to their handles. What an operator must always see (the action, the context
+bars with the planner's re-location models beside them, Theta) comes first, without a folder; the
+camera, the plots and the metrics follow in folders that can be collapsed. The time plots follow
+the paper's time analysis (fig. 6): distance to the target, the context belief b(s) (eq. 22-23)
+and the action over the last minute; their legends show the latest values (the series labels are
+rewritten at each refresh), not uPlot's ``--`` of a cursor off the plot. The contexts have the
+colours of :mod:`hsr_bridge.palette`, as in the evaluation report's figures.
 """
 
 from __future__ import annotations
@@ -16,16 +21,25 @@ from typing import Any
 
 import numpy as np
 
+from hsr_bridge.palette import CONTEXT_COLORS, CONTEXT_NAMES
 from tracker.snapshot import Snapshot
 from tracker.types import Action, Frame
 
-__all__ = ["PanelOptions", "PanelsView", "CONTEXT_NAMES", "ACTION_NAMES", "THETA_NAMES", "belief_html", "draw_camera_image"]
+from ._scene import DETECTION_COLORS
 
-CONTEXT_NAMES = ("Visible", "Occluded", "Disappearance", "Irrecoverable")
+__all__ = ["PanelOptions", "PanelsView", "CONTEXT_NAMES", "ACTION_NAMES", "THETA_NAMES", "belief_html",
+           "relocation_html", "relocation_text", "draw_camera_image", "metrics_markdown", "NO_IMAGE_TEXT"]
+
 ACTION_NAMES = {Action.TRACK: "Track", Action.SEARCH: "Search", Action.ACTIVE_MOVE: "ActiveMove"}
 THETA_NAMES = ("target", "overlap", "depth_drop", "human")  # eq. 31: (theta_Target, theta_OR, theta_Depth, theta_Human)
-_CONTEXT_COLORS = ("#2f9e44", "#f08c00", "#7048e8", "#c92a2a")
-_BOX_COLORS = {"target": (60, 220, 60), "person": (255, 150, 30), "object": (180, 180, 180)}  # RGB
+NO_IMAGE_TEXT = "no camera image"
+"""Written on the camera panel for a frame without an image (a replay of a log without images)."""
+_LABEL_FONT_SCALE = 0.5
+"""OpenCV font scale of a detection's label on the camera image (at the image's drawn size)."""
+_LABEL_PAD_PX = 2
+"""Padding (px) of the filled box behind a detection's label."""
+_PAD = "10px"
+"""Side padding of the HTML panels, so that their text keeps clear of the panel's edges."""
 
 
 @dataclass(frozen=True)
@@ -40,8 +54,8 @@ class PanelOptions:
     """Minimum wall time (s) between two refreshes of the camera image."""
     metrics_period_s: float = 1.0
     """Minimum wall time (s) between two recomputations of SR/TR/ART."""
-    image_min_width: int = 320
-    """The camera image is scaled up (nearest) to at least this width for readability."""
+    image_min_width: int = 480
+    """The camera image is scaled up (nearest) to at least this width, so that its labels stay readable."""
 
 
 def belief_html(belief: np.ndarray) -> str:
@@ -58,16 +72,38 @@ def belief_html(belief: np.ndarray) -> str:
             f'<div class="ctx-row{" ctx-argmax" if is_top else ""}" data-context="{name}" style="{style}padding:1px 4px;">'
             f'<span style="display:inline-block;width:104px">{name}</span>'
             f'<span style="display:inline-block;width:100px;height:10px;background:#e9ecef;vertical-align:middle">'
-            f'<span style="display:block;height:10px;width:{100 * min(max(p, 0.0), 1.0):.1f}%;background:{_CONTEXT_COLORS[i]}"></span></span>'
+            f'<span style="display:block;height:10px;width:{100 * min(max(p, 0.0), 1.0):.1f}%;background:{CONTEXT_COLORS[i]}"></span></span>'
             f' <span class="ctx-p">{p:.2f}</span>{mark}</div>'
         )
-    return '<div class="context-belief"><b>Context belief b(s)</b>' + "".join(rows) + "</div>"
+    return (f'<div class="context-belief" style="padding:0 {_PAD}"><b>Context belief b(s)</b>' + "".join(rows)
+            + "</div>")
+
+
+def relocation_text(relocation: np.ndarray, action: Action) -> str:
+    """``"p=0.62 in 3.1 s"`` for one action's row of ``Snapshot.relocation``; ``"—"`` where it is NaN."""
+    r = np.asarray(relocation, dtype=np.float64).reshape(-1, 2) if np.size(relocation) else np.full((3, 2), np.nan)
+    if int(action) >= len(r):
+        return "—"
+    p, d = (float(v) for v in r[int(action)])
+    if not math.isfinite(p):
+        return "—"
+    return f"p={p:.2f} in {d:.1f} s" if math.isfinite(d) else f"p={p:.2f}"
+
+
+def relocation_html(relocation: np.ndarray) -> str:
+    """The planner's action models (``Snapshot.relocation``): per action, the probability that it re-locates
+    the target and in how long; "—" where the method computes none."""
+    cells = [f'<div class="reloc" data-action="{ACTION_NAMES[a]}"><b>{ACTION_NAMES[a]}</b><br>'
+             f'{html.escape(relocation_text(relocation, a))}</div>' for a in ACTION_NAMES]
+    return (f'<div class="relocation" style="font-size:0.85em;padding:2px {_PAD}">'
+            '<b>Re-locates the target</b> <span style="color:#666">(planner: probability, in how long)</span>'
+            '<div style="display:grid;grid-template-columns:1fr 1fr 1fr;gap:0 6px">' + "".join(cells) + "</div></div>")
 
 
 def action_html(snapshot: Snapshot) -> str:
     """Action, its status, the override (marked in red when not auto), stop/fail flags and events."""
     name = ACTION_NAMES.get(snapshot.action, "none") if snapshot.action is not None else "none"
-    parts = [f'<div class="action-panel"><b>Action:</b> <span class="action-name">{name}</span> '
+    parts = [f'<div class="action-panel" style="padding:0 {_PAD}"><b>Action:</b> <span class="action-name">{name}</span> '
              f'(<span class="action-status">{html.escape(snapshot.action_status)}</span>)']
     if snapshot.override != "auto":
         parts.append(f'<div class="override-banner" style="background:#c92a2a;color:white;padding:2px 6px;'
@@ -98,16 +134,27 @@ def theta_html(theta: np.ndarray) -> str:
         fg = "white" if on else "#495057"
         chips.append(f'<span class="theta-chip" data-on="{int(on)}" style="background:{bg};color:{fg};'
                      f'padding:1px 5px;margin-right:3px;border-radius:4px">{name}</span>')
-    return '<div class="theta"><b>Theta</b> ' + "".join(chips) + "</div>"
+    return f'<div class="theta" style="padding:0 {_PAD}"><b>Theta</b> ' + "".join(chips) + "</div>"
 
 
-def draw_camera_image(frame: Frame | None, *, min_width: int = 320) -> np.ndarray:
-    """The frame's RGB image (or its depth, colour-mapped) with the detection boxes drawn (OpenCV)."""
+def draw_camera_image(frame: Frame | None, *, min_width: int = 480, no_image_text: str = NO_IMAGE_TEXT) -> np.ndarray:
+    """The frame's RGB image (or its depth, colour-mapped) with the detection boxes drawn (OpenCV).
+
+    Each box is labelled (label and score) in black on a filled patch of the box's colour, above the
+    box (inside it at the image's top edge). A frame with neither image is drawn black with
+    ``no_image_text`` written across it, and its boxes.
+
+    Args:
+        frame: the frame; None draws a small black image.
+        min_width: the image is scaled up (nearest) by an integer factor to at least this width.
+        no_image_text: written on a frame without RGB or depth.
+    """
     import cv2
 
     if frame is None:
         return np.zeros((120, 160, 3), np.uint8)
     h, w = frame.intrinsics.height, frame.intrinsics.width
+    has_pixels = True
     if frame.rgb is not None and np.asarray(frame.rgb).shape[:2] == (h, w):
         img = np.ascontiguousarray(np.asarray(frame.rgb, dtype=np.uint8)[..., :3])
     elif frame.depth is not None and np.asarray(frame.depth).shape == (h, w):
@@ -121,20 +168,33 @@ def draw_camera_image(frame: Frame | None, *, min_width: int = 320) -> np.ndarra
         img[~finite] = 0
     else:
         img = np.zeros((h, w, 3), np.uint8)
+        has_pixels = False
     k = max(1, int(math.ceil(min_width / max(w, 1))))
     if k > 1:
         img = cv2.resize(img, (w * k, h * k), interpolation=cv2.INTER_NEAREST)
     img = np.ascontiguousarray(img)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    if not has_pixels and no_image_text:
+        (tw, th), _ = cv2.getTextSize(no_image_text, font, _LABEL_FONT_SCALE, 1)
+        cv2.putText(img, no_image_text, ((img.shape[1] - tw) // 2, (img.shape[0] + th) // 2), font, _LABEL_FONT_SCALE,
+                    (255, 255, 255), 1, cv2.LINE_AA)
     for d in frame.detections:
         b = np.asarray(d.bbox, dtype=np.float64)
         if b.shape != (4,) or not np.all(np.isfinite(b)):
             continue
         p0 = (int(round(b[0] * k)), int(round(b[1] * k)))
         p1 = (int(round(b[2] * k)) - 1, int(round(b[3] * k)) - 1)
-        color = _BOX_COLORS.get(d.label, (255, 255, 255))
+        color = DETECTION_COLORS.get(d.label, (255, 255, 255))
         cv2.rectangle(img, p0, p1, color, 2)
-        cv2.putText(img, f"{d.label} {d.score:.2f}", (p0[0], max(p0[1] - 3, 10)), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
-                    color, 1, cv2.LINE_AA)
+        text = f"{d.label} {d.score:.2f}" if math.isfinite(d.score) else d.label
+        (tw, th), base = cv2.getTextSize(text, font, _LABEL_FONT_SCALE, 1)
+        pad = _LABEL_PAD_PX
+        top = p0[1] - th - base - 2 * pad
+        if top < 0:  # no room above the box: inside it, at its top
+            top = max(p0[1], 0)
+        x0 = min(max(p0[0], 0), max(img.shape[1] - tw - 2 * pad, 0))
+        cv2.rectangle(img, (x0, top), (x0 + tw + 2 * pad, top + th + base + 2 * pad), color, cv2.FILLED)
+        cv2.putText(img, text, (x0 + pad, top + pad + th), font, _LABEL_FONT_SCALE, (0, 0, 0), 1, cv2.LINE_AA)
     return img
 
 
@@ -151,29 +211,28 @@ class PanelsView:
 
         self._opt = options
         self._with_truth = with_truth
+        self._uplot = uplot
         self.action = gui.add_html(action_html_placeholder())
-        self.belief = gui.add_html(belief_html(np.full(4, 0.25)))
+        self.belief = gui.add_html(belief_html(np.full(4, 0.25)) + relocation_html(np.full((3, 2), np.nan)))
         self.theta = gui.add_html(theta_html(np.zeros(4)))
-        self.image = gui.add_image(np.zeros((120, 160, 3), np.uint8), label="camera", format="jpeg", jpeg_quality=80)
+        with gui.add_folder("Camera", expand_by_default=True):
+            self.image = gui.add_image(np.zeros((120, 160, 3), np.uint8), label=None, format="jpeg", jpeg_quality=80)
+            self.image_note = gui.add_markdown("")
         z = np.zeros(1)
-        dist_series = [uplot.Series(label="t (s)"), uplot.Series(label="estimate (m)", stroke="#1971c2", width=2)]
-        dist_data = [z, z]
-        if with_truth:
-            dist_series.append(uplot.Series(label="true (m)", stroke="#2f9e44", width=2, dash=(5.0, 3.0)))
-            dist_data.append(z)
-        self.plot_distance = gui.add_uplot(tuple(dist_data), tuple(dist_series), title="distance camera-target",
-                                           scales={"x": uplot.Scale(time=False)}, aspect=2.0)
-        self.plot_context = gui.add_uplot(
-            (z, z, z, z, z),
-            (uplot.Series(label="t (s)"),) + tuple(uplot.Series(label=n[0], stroke=c, width=2)
-                                                   for n, c in zip(CONTEXT_NAMES, _CONTEXT_COLORS)),
-            title="context belief b(s)", scales={"x": uplot.Scale(time=False), "y": uplot.Scale(range=(0.0, 1.0))},
-            aspect=2.0)
-        self.plot_action = gui.add_uplot(
-            (z, z), (uplot.Series(label="t (s)"), uplot.Series(label="action 0=T 1=S 2=AM", stroke="#e8590c", width=2)),
-            title="action", scales={"x": uplot.Scale(time=False), "y": uplot.Scale(range=(-0.5, 2.5))}, aspect=2.5)
-        self.metrics = gui.add_markdown("**Metrics so far:** -")
-        self.perf = gui.add_markdown("**Rate:** -")
+        with gui.add_folder("Plots (last minute)", expand_by_default=True):
+            self.plot_distance = gui.add_uplot((z,) * (3 if with_truth else 2), self._distance_series(None),
+                                               title="distance camera-target (m)", legend=uplot.Legend(live=False),
+                                               scales={"x": uplot.Scale(time=False)}, aspect=2.0)
+            self.plot_context = gui.add_uplot(
+                (z,) * 5, self._context_series(None), title="context belief b(s)", legend=uplot.Legend(live=False),
+                scales={"x": uplot.Scale(time=False), "y": uplot.Scale(range=(0.0, 1.0))}, aspect=2.0)
+            self.plot_action = gui.add_uplot(
+                (z, z), self._action_series(None), title="action (0 Track, 1 Search, 2 ActiveMove)",
+                legend=uplot.Legend(live=False),
+                scales={"x": uplot.Scale(time=False), "y": uplot.Scale(range=(-0.5, 2.5))}, aspect=2.5)
+        with gui.add_folder("Metrics", expand_by_default=True):
+            self.metrics = gui.add_markdown("**Metrics so far:** -")
+            self.perf = gui.add_markdown("**Rate:** -")
         self._hist_lock = threading.Lock()
         self._hist_t: deque[float] = deque()
         self._hist_rows: deque[tuple[float, ...]] = deque()
@@ -182,7 +241,32 @@ class PanelsView:
         self._last_image = -math.inf
         self._last_metrics = -math.inf
 
+    # ------------------------------------------------------------------------ plot legends
+    def _distance_series(self, row: np.ndarray | None) -> tuple[Any, ...]:
+        """The distance plot's series, labelled with the latest values (``row``: a history row, or None)."""
+        u = self._uplot
+        out = [u.Series(label="t (s)"),
+               u.Series(label=f"estimate {_value(row, 0, ' m')}", stroke="#1971c2", width=2)]
+        if self._with_truth:
+            out.append(u.Series(label=f"true {_value(row, 1, ' m')}", stroke="#2b8a3e", width=2, dash=(5.0, 3.0)))
+        return tuple(out)
+
+    def _context_series(self, row: np.ndarray | None) -> tuple[Any, ...]:
+        u = self._uplot
+        return (u.Series(label="t (s)"),) + tuple(
+            u.Series(label=f"{n} {_value(row, 2 + i)}", stroke=c, width=2)
+            for i, (n, c) in enumerate(zip(CONTEXT_NAMES, CONTEXT_COLORS)))
+
+    def _action_series(self, row: np.ndarray | None) -> tuple[Any, ...]:
+        u = self._uplot
+        name = "none" if row is None or row[6] < 0 else ACTION_NAMES.get(Action(int(row[6])), "none")
+        return u.Series(label="t (s)"), u.Series(label=f"action {name}", stroke="#e8590c", width=2)
+
     # ---------------------------------------------------------------------------- history
+    def set_image_note(self, text: str) -> None:
+        """A line under the camera image (a replay says there that the images were not logged)."""
+        self.image_note.content = text
+
     def clear_history(self) -> None:
         with self._hist_lock:
             self._hist_t.clear()
@@ -234,7 +318,7 @@ class PanelsView:
                metrics_text: str | None = None, render_cost_s: float | None = None) -> None:
         """Refresh the panels; the heavier ones at most at their configured periods."""
         self.action.content = action_html(snapshot)
-        self.belief.content = belief_html(snapshot.context_belief)
+        self.belief.content = belief_html(snapshot.context_belief) + relocation_html(snapshot.relocation)
         self.theta.content = theta_html(snapshot.theta)
         if force or now - self._last_image >= self._opt.image_period_s:
             self._last_image = now
@@ -248,6 +332,10 @@ class PanelsView:
                 self.plot_distance.data = tuple(cols)
                 self.plot_context.data = (x, rows[:, 2], rows[:, 3], rows[:, 4], rows[:, 5])
                 self.plot_action.data = (x, rows[:, 6])
+                last = rows[-1]
+                self.plot_distance.series = self._distance_series(last)
+                self.plot_context.series = self._context_series(last)
+                self.plot_action.series = self._action_series(last)
         if metrics_text is not None:
             self.metrics.content = metrics_text
         cost = "" if render_cost_s is None else f" · dashboard {1000 * render_cost_s:.1f} ms"
@@ -264,7 +352,8 @@ class PanelsView:
 
 
 def action_html_placeholder() -> str:
-    return '<div class="action-panel"><b>Action:</b> <span class="action-name">none</span> (waiting for the first cycle)</div>'
+    return (f'<div class="action-panel" style="padding:0 {_PAD}"><b>Action:</b> <span class="action-name">none</span> '
+            '(waiting for the first cycle)</div>')
 
 
 def _camera_position(snapshot: Snapshot) -> np.ndarray:
@@ -273,15 +362,34 @@ def _camera_position(snapshot: Snapshot) -> np.ndarray:
     return camera_pose(snapshot.q)[:3, 3]
 
 
+def _value(row: np.ndarray | None, i: int, unit: str = "") -> str:
+    """A history row's value ``i`` for a legend: two decimals and the unit, "—" before the first cycle."""
+    if row is None or not math.isfinite(float(row[i])):
+        return "—"
+    return f"{float(row[i]):.2f}{unit}"
+
+
 def metrics_markdown(metrics: Any, n_cycles: int) -> str:
-    """SR, TR, ART so far (tracker.metrics.Metrics) as one markdown line."""
+    """SR, TR, ART so far (tracker.metrics.Metrics) as markdown.
+
+    SR counts the closed losses only (re-located or failed): a loss that is still open when the
+    metrics are taken is not a failure yet, so it is shown apart as ``loss open 4.2 s`` (its length so
+    far) instead of pulling SR down to 0.00 while the tracker may still find the target.
+    """
     def fmt(v: Any, unit: str = "") -> str:
         if v is None or (isinstance(v, float) and not math.isfinite(v)):
             return "-"
         return f"{v:.2f}{unit}"
 
-    by = getattr(metrics, "success_by_action", {}) or {}
-    by_txt = ", ".join(f"{k} {fmt(v)}" for k, v in by.items())
-    return (f"**Metrics so far** ({n_cycles} cycles): SR {fmt(metrics.success_ratio)} · "
-            f"TR {fmt(metrics.tracking_ratio)} · ART {fmt(metrics.art_s, ' s')}"
+    events = tuple(getattr(metrics, "loss_events", ()) or ())
+    is_open = bool(events) and not events[-1].relocated and not events[-1].failed
+    closed = events[:-1] if is_open else events
+    sr = sum(e.relocated for e in closed) / len(closed) if closed else None
+    by: dict[str, list[bool]] = {}
+    for e in closed:
+        by.setdefault(e.action or "none", []).append(e.relocated)
+    by_txt = ", ".join(f"{k} {fmt(float(np.mean(v)))}" for k, v in sorted(by.items()))
+    open_txt = f" · **loss open {events[-1].duration_s:.1f} s**" if is_open else ""
+    return (f"**Metrics so far** ({n_cycles} cycles): SR {fmt(sr)} ({sum(e.relocated for e in closed)}/{len(closed)} "
+            f"losses re-located) · TR {fmt(metrics.tracking_ratio)} · ART {fmt(metrics.art_s, ' s')}{open_txt}"
             + (f"  \nSR by action: {by_txt}" if by_txt else ""))

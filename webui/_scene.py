@@ -7,14 +7,20 @@ by assigning to its handle each cycle, so a browser never re-downloads the scene
     /robot                     base_footprint (x, y, theta); /robot/body, /robot/head (pan), /robot/head/tilt
     /camera                    T_map_camera of the frame (optical frame axes); /camera/fov the FOV frustum
     /plan/q_star               ghost frustum at the chosen configuration q* (eq. 21); /plan/q_star_arrow
-    /plan/candidates           scored candidate bases coloured by utility J (eq. 18)
-    /belief/particles          the particle cloud, float32, coloured by weight (eq. 7-12)
-    /belief/estimate           the weighted mean
+    /plan/candidates           scored candidate bases coloured by utility J (eq. 18), light to dark green
+    /belief/particles          the particle cloud, float32, coloured by weight (eq. 7-12), yellow to dark red
+    /belief/estimate           the weighted mean (magenta), labelled
+    /belief/taker              the person believed to carry the target (Snapshot.taker), a purple disc, labelled
     /detections                the last frame's detection points (target green, person orange, object grey)
     /occluders/k               occluders the tracker used that are not operator markers (pooled)
-    /truth/target, /truth/person_k   ground truth (simulator only, toggleable)
+    /truth/target, /truth/person_k   ground truth (simulator only, toggleable); /truth/target_label
 
-Operator markers (with their drag gizmos) are drawn by :mod:`webui._controls`.
+The robot, the estimate, the taker and the true target carry text labels in the view, and
+:func:`legend_html` is the legend of every kind of node, drawn from the same colours
+(:data:`SCENE_COLORS`, :data:`WEIGHT_ANCHORS`, :data:`UTILITY_ANCHORS`). The two colour maps cannot
+be confused: particles go from yellow to dark red, candidate views from light to dark green, and
+no colour of one is near a colour of the other (a test checks the distance). Operator markers
+(with their drag gizmos) are drawn by :mod:`webui._controls`.
 """
 
 from __future__ import annotations
@@ -29,12 +35,49 @@ from tracker.kinematics import camera_pose, camera_poses
 from tracker.snapshot import Snapshot
 from tracker.types import BoxOccluder, Frame, SphereOccluder, WorldMap
 
-__all__ = ["SceneOptions", "SceneView", "colormap", "weight_colors", "utility_colors", "rotation_wxyz", "yaw_wxyz"]
+__all__ = ["SceneOptions", "SceneView", "SCENE_COLORS", "WEIGHT_ANCHORS", "UTILITY_ANCHORS", "DETECTION_COLORS",
+           "LEGEND_ITEMS", "colormap", "weight_colors", "utility_colors", "legend_html", "rotation_wxyz", "yaw_wxyz"]
 
-# Anchor colours of the weight/utility colour map, low -> high (dark blue, cyan, yellow, red).
-_ANCHORS = np.array([[40, 40, 150], [30, 170, 220], [250, 220, 40], [230, 30, 30]], dtype=np.float64)
+WEIGHT_ANCHORS = np.array([[250, 215, 60], [245, 140, 40], [210, 40, 30], [120, 0, 20]], dtype=np.float64)
+"""Anchor colours of the particles' weight colour map, light -> heavy (yellow, orange, red, dark red)."""
 
-_LABEL_COLORS = {"target": (30, 200, 60), "person": (250, 140, 20), "object": (140, 140, 140)}
+UTILITY_ANCHORS = np.array([[200, 230, 200], [116, 196, 118], [35, 139, 69], [0, 68, 27]], dtype=np.float64)
+"""Anchor colours of the candidate views' utility colour map, low -> high (light to dark green)."""
+
+DETECTION_COLORS: dict[str, tuple[int, int, int]] = {
+    "target": (30, 200, 60), "person": (250, 140, 20), "object": (140, 140, 140)}
+"""Colour of a detection by label, in the 3D view (points) and on the camera image (boxes)."""
+
+SCENE_COLORS: dict[str, tuple[int, int, int]] = {
+    "robot": (90, 90, 110),
+    "head": (60, 60, 70),
+    "fov": (20, 120, 255),
+    "q_star": (40, 200, 90),
+    "estimate": (220, 30, 200),
+    "taker": (90, 40, 140),
+    "occluder": (240, 120, 40),
+    "marker": (240, 120, 40),
+    "true_target": (0, 255, 0),
+    "person": (250, 140, 20),
+    "obstacle": (170, 160, 140),
+}
+"""Colour of each kind of scene node (the legend shows the same ones)."""
+
+LEGEND_ITEMS: tuple[tuple[str, str, str, bool], ...] = (
+    ("robot", "robot", "base and head", False),
+    ("fov", "camera view", "FOV frustum", False),
+    ("q_star", "next view q*", "frustum + arrow", False),
+    ("candidates", "candidate views", "utility low → high", False),
+    ("particles", "particles", "weight low → high", False),
+    ("estimate", "estimate", "mean of the particles", False),
+    ("taker", "taker", "believed to carry it", False),
+    ("detections", "detections", "target, person, object", False),
+    ("occluder", "occluders", "used by the tracker; markers solid", False),
+    ("true_target", "true target", "simulator's truth", True),
+    ("person", "people", "simulator, world colours", True),
+)
+"""(colour key, name, what it shows, ground truth only) of each legend entry, in order. The robot,
+the estimate, the taker and the true target are also labelled in the view."""
 
 
 @dataclass(frozen=True)
@@ -51,26 +94,35 @@ class SceneOptions:
     """Radius (m) of the drawn base (HSR: about 0.22 m)."""
     person_height: float = 1.7
     """Height (m) of a drawn person."""
+    estimate_radius: float = 0.06
+    """Radius (m) of the estimate's sphere."""
+    taker_radius: float = 0.45
+    """Radius (m) of the disc drawn under the person believed to carry the target."""
+    truth_marker_radius: float = 0.1
+    """Radius (m) of the wireframe sphere around the true target."""
+    label_height: float = 0.25
+    """Labels sit this far (m) above what they name."""
 
 
-def colormap(x: np.ndarray) -> np.ndarray:
-    """Map values in [0, 1] to uint8 RGB by linear interpolation between four anchors.
+def colormap(x: np.ndarray, anchors: np.ndarray = WEIGHT_ANCHORS) -> np.ndarray:
+    """Map values in [0, 1] to uint8 RGB by linear interpolation between evenly spaced anchors.
 
-    0 -> dark blue, 1/3 -> cyan, 2/3 -> yellow, 1 -> red. Values outside [0, 1] are clipped and
-    NaN maps to 0.
+    Args:
+        x: the values; outside [0, 1] they are clipped, NaN maps to 0.
+        anchors: (K, 3) anchor colours for 0, 1/(K-1), ..., 1 (default: the particles' map).
     """
     x = np.nan_to_num(np.asarray(x, dtype=np.float64), nan=0.0)
-    s = np.clip(x, 0.0, 1.0) * (len(_ANCHORS) - 1)
-    i = np.minimum(np.floor(s).astype(np.int64), len(_ANCHORS) - 2)
+    s = np.clip(x, 0.0, 1.0) * (len(anchors) - 1)
+    i = np.minimum(np.floor(s).astype(np.int64), len(anchors) - 2)
     f = (s - i)[..., None]
-    rgb = _ANCHORS[i] * (1.0 - f) + _ANCHORS[i + 1] * f
+    rgb = anchors[i] * (1.0 - f) + anchors[i + 1] * f
     return np.rint(rgb).astype(np.uint8)
 
 
 def weight_colors(weights: np.ndarray) -> np.ndarray:
     """Colour of each particle from its weight relative to the largest weight (eq. 12 weights).
 
-    The heaviest particle is red, a zero-weight particle dark blue; equal weights are all red.
+    The heaviest particle is dark red, a zero-weight particle yellow; equal weights are all dark red.
     """
     w = np.nan_to_num(np.asarray(weights, dtype=np.float64).ravel(), nan=0.0)
     w = np.maximum(w, 0.0)
@@ -80,15 +132,52 @@ def weight_colors(weights: np.ndarray) -> np.ndarray:
 
 
 def utility_colors(utility: np.ndarray) -> np.ndarray:
-    """Colour of each candidate from its utility J (eq. 18), min -> blue, max -> red."""
+    """Colour of each candidate from its utility J (eq. 18), min -> light green, max -> dark green."""
     u = np.asarray(utility, dtype=np.float64).ravel()
     finite = np.isfinite(u)
     if not finite.any():
-        return colormap(np.zeros_like(u))
+        return colormap(np.zeros_like(u), UTILITY_ANCHORS)
     lo, hi = u[finite].min(), u[finite].max()
     rel = (u - lo) / (hi - lo) if hi > lo else np.ones_like(u)
     rel[~finite] = 0.0
-    return colormap(rel)
+    return colormap(rel, UTILITY_ANCHORS)
+
+
+def _css(rgb: Sequence[float]) -> str:
+    return "rgb({},{},{})".format(*(int(round(c)) for c in rgb[:3]))
+
+
+def _gradient(anchors: np.ndarray) -> str:
+    return "linear-gradient(to right, " + ", ".join(_css(a) for a in anchors) + ")"
+
+
+def legend_html(*, with_truth: bool) -> str:
+    """The legend of the 3D view: one row per kind of node (:data:`LEGEND_ITEMS`), with its colour.
+
+    Args:
+        with_truth: include the ground-truth rows (true target, people).
+    """
+    rows = []
+    for key, name, what, truth_only in LEGEND_ITEMS:
+        if truth_only and not with_truth:
+            continue
+        if key == "particles":
+            swatch = f"background:{_gradient(WEIGHT_ANCHORS)};width:34px;border-radius:2px"
+        elif key == "candidates":
+            swatch = f"background:{_gradient(UTILITY_ANCHORS)};width:34px;border-radius:2px"
+        elif key == "detections":
+            swatch = ("background:linear-gradient(to right, " + ", ".join(
+                f"{_css(c)} {100 * i / 3:.0f}% {100 * (i + 1) / 3:.0f}%" for i, c in enumerate(DETECTION_COLORS.values()))
+                + ");width:34px;border-radius:2px")
+        elif key == "person":   # drawn in the world file's colours: an outline, not a colour
+            swatch = "border:2px dashed #868e96;width:10px;border-radius:7px;box-sizing:content-box;height:8px"
+        else:
+            swatch = f"background:{_css(SCENE_COLORS[key])};width:14px;border-radius:7px"
+        rows.append(f'<div class="legend-row" data-item="{key}" style="display:flex;align-items:center;gap:5px;'
+                    f'line-height:1.15"><span style="display:inline-block;height:12px;{swatch};flex:none"></span>'
+                    f'<span><b>{name}</b> <span style="color:#495057;font-size:0.9em">{what}</span></span></div>')
+    return ('<div class="scene-legend" style="font-size:0.8em;display:grid;grid-template-columns:1fr 1fr;'
+            'gap:2px 8px">' + "".join(rows) + "</div>")
 
 
 def rotation_wxyz(r: np.ndarray) -> np.ndarray:
@@ -155,35 +244,48 @@ class SceneView:
 
         s, o = scene, options
         self.robot = s.add_frame("/robot", show_axes=True, axes_length=0.3, axes_radius=0.01)
-        self.robot_body = s.add_cylinder("/robot/body", radius=o.robot_radius, height=0.4, color=(90, 90, 110),
+        self.robot_body = s.add_cylinder("/robot/body", radius=o.robot_radius, height=0.4, color=SCENE_COLORS["robot"],
                                          position=(0.0, 0.0, 0.2), opacity=0.85)
+        self.robot_label = s.add_label("/robot/label", "robot", position=(0.0, 0.0, 0.0), anchor="top-center")
         ph = config.head.pan_joint_xyz
         self.head = s.add_frame("/robot/head", show_axes=False, position=tuple(ph))
         self.head_tilt = s.add_frame("/robot/head/tilt", show_axes=False, position=tuple(config.head.tilt_joint_xyz))
-        self.head_box = s.add_box("/robot/head/tilt/box", color=(60, 60, 70), dimensions=(0.14, 0.2, 0.12),
+        self.head_box = s.add_box("/robot/head/tilt/box", color=SCENE_COLORS["head"], dimensions=(0.14, 0.2, 0.12),
                                   position=(0.0, 0.0, 0.12))
         self.camera = s.add_frame("/camera", show_axes=True, axes_length=0.15, axes_radius=0.008)
         self.fov = s.add_camera_frustum("/camera/fov", fov=self._fov, aspect=self._aspect, scale=o.frustum_scale,
-                                        color=(20, 120, 255))
+                                        color=SCENE_COLORS["fov"])
         self.q_star = s.add_camera_frustum("/plan/q_star", fov=self._fov, aspect=self._aspect, scale=o.frustum_scale,
-                                           color=(40, 200, 90), visible=False)
+                                           color=SCENE_COLORS["q_star"], visible=False)
         self.q_star_arrow = s.add_arrows("/plan/q_star_arrow", points=np.zeros((1, 2, 3), np.float32),
-                                         colors=(40, 200, 90), shaft_radius=0.015, head_radius=0.04,
+                                         colors=SCENE_COLORS["q_star"], shaft_radius=0.015, head_radius=0.04,
                                          head_length=0.08, visible=False)
         self.candidates = s.add_point_cloud("/plan/candidates", points=np.zeros((1, 3), np.float32),
                                             colors=(0, 0, 0), point_size=o.candidate_size, precision="float32",
-                                            point_shape="circle", visible=False)
+                                            point_shape="square", visible=False)
         self.particles = s.add_point_cloud("/belief/particles", points=np.zeros((1, 3), np.float32),
                                            colors=(0, 0, 0), point_size=o.particle_size, precision="float32",
                                            point_shape="circle", visible=False)
-        self.estimate = s.add_icosphere("/belief/estimate", radius=0.06, color=(220, 30, 200), visible=False)
+        self.estimate = s.add_icosphere("/belief/estimate", radius=o.estimate_radius, color=SCENE_COLORS["estimate"],
+                                        visible=False)
+        self.estimate_label = s.add_label("/belief/estimate/label", "estimate", position=(0.0, 0.0, o.label_height),
+                                          anchor="bottom-center")
+        self.taker = s.add_cylinder("/belief/taker", radius=o.taker_radius, height=0.03, color=SCENE_COLORS["taker"],
+                                    opacity=0.7, visible=False)
+        self.taker_label = s.add_label("/belief/taker/label", "taker (believed)",
+                                       position=(0.0, 0.0, o.person_height + o.label_height), anchor="bottom-center")
         self.detections = s.add_point_cloud("/detections", points=np.zeros((1, 3), np.float32), colors=(0, 0, 0),
                                             point_size=0.08, precision="float32", point_shape="diamond",
                                             visible=False)
         self._occluder_boxes: list[Any] = []
         self._occluder_spheres: list[Any] = []
-        if show_truth and "target" not in self._truth_meshes:
-            self.truth_target = s.add_icosphere("/truth/target_marker", radius=0.05, color=(0, 255, 0), visible=False)
+        self.truth_label = None
+        if show_truth:
+            # Around the target's mesh (or alone, without meshes): a green wireframe sphere and a label.
+            self.truth_target = s.add_icosphere("/truth/target_marker", radius=o.truth_marker_radius,
+                                                color=SCENE_COLORS["true_target"], wireframe=True, visible=False)
+            self.truth_label = s.add_label("/truth/target_marker/label", "true target",
+                                           position=(0.0, 0.0, -o.label_height), anchor="top-center")
 
     # ----------------------------------------------------------------------------------- world
     def set_world(self, world_map: WorldMap, meshes: Sequence[tuple[str, Any, tuple[int, int, int]]] | None = None) -> None:
@@ -224,7 +326,7 @@ class SceneView:
                     self._people_meshes.append((h, center))
         else:
             for i, box in enumerate(world_map.obstacles):
-                self.world_nodes.append(s.add_box(f"/world/obstacle_{i:03d}", color=(170, 160, 140),
+                self.world_nodes.append(s.add_box(f"/world/obstacle_{i:03d}", color=SCENE_COLORS["obstacle"],
                                                   dimensions=tuple(box.size), position=tuple(box.center)))
         self._world_map = world_map
 
@@ -265,7 +367,7 @@ class SceneView:
             if present:
                 h.position = pos - c0
             h.visible = present
-        elif self.truth_target is not None:
+        if self.truth_target is not None:
             if present:
                 self.truth_target.position = pos
             self.truth_target.visible = present
@@ -278,7 +380,8 @@ class SceneView:
         while len(self.truth_people) < len(people):
             k = len(self.truth_people)
             self.truth_people.append(self._scene.add_cylinder(f"/truth/person_{k}", radius=0.2,
-                                                              height=self._opt.person_height, color=(250, 140, 20),
+                                                              height=self._opt.person_height,
+                                                              color=SCENE_COLORS["person"],
                                                               opacity=0.6))
         for k, h in enumerate(self.truth_people):
             if k < len(people) and np.all(np.isfinite(people[k])):
@@ -340,12 +443,18 @@ class SceneView:
             self.estimate.visible = True
         else:
             self.estimate.visible = False
+        taker = np.asarray(snapshot.taker, dtype=np.float64).reshape(-1, 3)
+        if len(taker) and np.all(np.isfinite(taker[0, :2])):
+            self.taker.position = (float(taker[0, 0]), float(taker[0, 1]), 0.015)
+            self.taker.visible = True
+        else:
+            self.taker.visible = False
 
         # Detection points.
         dets = [d for d in snapshot.detections if d.point is not None]
         if dets:
             pts = np.array([d.point for d in dets], dtype=np.float32)
-            cols = np.array([_LABEL_COLORS.get(d.label, (255, 255, 255)) for d in dets], dtype=np.uint8)
+            cols = np.array([DETECTION_COLORS.get(d.label, (255, 255, 255)) for d in dets], dtype=np.uint8)
             self._set_cloud(self.detections, pts, cols)
         else:
             self.detections.visible = False
@@ -375,12 +484,12 @@ class SceneView:
         spheres = [o for o in occluders if isinstance(o, SphereOccluder)]
         while len(self._occluder_boxes) < len(boxes):
             k = len(self._occluder_boxes)
-            self._occluder_boxes.append(self._scene.add_box(f"/occluders/box_{k}", color=(240, 120, 40),
+            self._occluder_boxes.append(self._scene.add_box(f"/occluders/box_{k}", color=SCENE_COLORS["occluder"],
                                                             wireframe=True, visible=False))
         while len(self._occluder_spheres) < len(spheres):
             k = len(self._occluder_spheres)
             self._occluder_spheres.append(self._scene.add_icosphere(f"/occluders/sphere_{k}", radius=1.0,
-                                                                    color=(240, 120, 40), wireframe=True,
+                                                                    color=SCENE_COLORS["occluder"], wireframe=True,
                                                                     visible=False))
         for h, o in zip(self._occluder_boxes, boxes + [None] * len(self._occluder_boxes)):
             if o is None:

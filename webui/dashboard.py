@@ -10,31 +10,40 @@ slows the agent. Tests and benchmarks call :meth:`Dashboard.update` to render sy
 Ground truth (demo mode) comes from ``truth_fn`` called in the runner thread right after the cycle,
 so it matches the snapshot it is drawn with.
 
-What the operator sees (top to bottom of the side panel, then the 3D view):
+What the operator sees (top to bottom of the side panel, then the 3D view). Everything an operator
+needs to act (the demo's next-event clock, Stop, Override, the action, the context bars with the
+planner's re-location models, Theta) comes first and fits a 1600x900 window without scrolling; the
+rest sits in folders that collapse:
 
+* **Next event** (demo) - the scenario running, and which comes next in how many seconds.
 * **STOP / Resume** - latched stop: zero base command at once (sent to the robot immediately and
   held by the safety layer until Resume). **Override** - Auto (planner decides) or a forced
   Track / Search / ActiveMove / Stop; anything but Auto shows a red ``OVERRIDE`` banner.
 * **Action** - the running high-level action and its executor status, the command sent, this
   cycle's notes (replans, safety clamps); ``STOPPED`` / ``FAILED`` banners.
 * **Context belief b(s)** - bars over Visible / Occluded / Disappearance / Irrecoverable
-  (eq. 22-23), the argmax highlighted. **Theta** - the features of eq. 31 (target seen, bbox
-  overlap, depth drop, human) lit when on.
-* **camera** - the frame (RGB, or depth colour-mapped) with detection boxes: target green, person
-  orange, object grey.
-* **Plots** (last minute, like the paper's fig. 6) - distance camera-target (estimate; truth
-  dashed in the demo), context belief, action (0 Track, 1 Search, 2 ActiveMove).
-* **Metrics so far** - SR, TR, ART (tracker.metrics) over this run; **Rate** - cycles/s, agent
-  cycle latency, the dashboard's own update cost.
-* Folders: **Teleop** (hold a button to drive or turn the base / move the head, release to give
-  control back), **Occlusion markers** (click the floor or type a position to place a sphere/box
-  the tracker uses at once; drag its gizmo; delete), **Simulation** (demo: pause, single step,
-  speed 1x/2x/5x/max, reset, world + scenario switch, show ground truth), **Operator log**.
-* 3D view: world meshes, robot base + head + camera frame, FOV frustum (blue), q* ghost frustum
-  and arrow (green), scored candidate bases (blue = low utility, red = high), particles
-  (coloured by weight, red = heaviest), estimate (magenta), detection points, occluders the
-  tracker uses (orange wireframes), operator markers (orange, with gizmos), true target and
-  people (demo).
+  (eq. 22-23), the argmax highlighted, in the colours of :mod:`hsr_bridge.palette` (the report's
+  figures use the same); under them **Re-locates the target**: per action, the planner's
+  probability that it re-locates the target and in how long (``Snapshot.relocation``; "—" where
+  the method computes none). **Theta** - the features of eq. 31 (target seen, bbox overlap, depth
+  drop, human) lit when on.
+* Folders: **3D view legend** - every kind of node and its colour (:func:`webui._scene.legend_html`).
+  **Camera** - the frame (RGB, or depth colour-mapped) with labelled detection boxes:
+  target green, person orange, object grey. **Plots (last minute)**, like the paper's fig. 6 -
+  distance camera-target (estimate; truth dashed in the demo), context belief, action; each legend
+  shows the latest values. **Metrics** - SR, TR, ART (tracker.metrics) over this run, a loss still
+  open shown as open (``loss open 4.2 s``), not as a failure; **Rate** - cycles/s, agent cycle
+  latency, the dashboard's own update cost. **Teleop** (hold a button to drive or turn the base /
+  move the head, release to give control back), **Occlusion markers** (click the floor or type a
+  position to place a sphere/box the tracker uses at once; drag its gizmo; delete), **Simulation**
+  (demo: pause, single step, speed 1x/2x/5x/max, reset, world + scenario switch, show ground
+  truth), **Operator log**.
+* 3D view (:mod:`webui._scene`, whose legend the panel shows): world meshes, robot base + head +
+  camera frame (labelled), FOV frustum (blue), q* ghost frustum and arrow (green), scored
+  candidate bases (light to dark green with utility), particles (yellow to dark red with weight),
+  estimate (magenta, labelled), the taker (purple disc, labelled), detection points, occluders
+  the tracker uses (orange wireframes), operator markers (orange, with gizmos), true target
+  (green wireframe, labelled) and people (demo).
 
 Access: the dashboard binds 127.0.0.1 by default. Binding any other address needs an operator
 token (viewers without it see everything and control nothing; each browser unlocks itself in its
@@ -61,7 +70,7 @@ from tracker.types import Frame, WorldMap
 
 from ._controls import ControlOptions, ControlsView, SimulationControl
 from ._panels import PanelOptions, PanelsView, metrics_markdown
-from ._scene import SceneOptions, SceneView
+from ._scene import SceneOptions, SceneView, legend_html
 
 __all__ = ["Dashboard", "DashboardOptions", "DashboardMode", "cycle_record", "is_loopback", "bind_error"]
 
@@ -165,7 +174,9 @@ class Dashboard:
         if not options.environment_map:
             server.scene.configure_environment_map(None)
             server.scene.add_light_ambient("/lights/ambient", intensity=1.2)
-        self.title = server.gui.add_markdown(f"## {title}")
+        self.title = server.gui.add_markdown(f"### {title}")
+        self._sim = sim if mode == "demo" else None
+        self.schedule = server.gui.add_markdown(self._sim.schedule(0.0)) if self._sim is not None else None
         self.scene = SceneView(server.scene, config, world_map=world_map, meshes=meshes,
                                show_truth=mode in ("demo", "replay") and self._truth_known, options=options.scene)
         self.controls: ControlsView | None = None
@@ -174,6 +185,9 @@ class Dashboard:
                                          on_truth_toggle=self._set_truth_visible if mode == "demo" else None,
                                          options=options.controls, operator_token=operator_token)
         self.panels = PanelsView(server.gui, with_truth=self._truth_known, options=options.panels)
+        # Right under the operator's state (before the camera), so that a first-time viewer finds it.
+        with server.gui.add_folder("3D view legend", expand_by_default=True, order=self.panels.theta.order + 0.5):
+            self.legend = server.gui.add_html(legend_html(with_truth=self.scene.truth_enabled))
         if self.controls is not None:
             self.controls.build()
         self._world_map = world_map or WorldMap()
@@ -272,6 +286,10 @@ class Dashboard:
                 self.controls.render_log()
                 names = frozenset(self.controls.markers)
             self.scene.update(snapshot, frame, truth, operator_names=names)
+            if self.schedule is not None:
+                text = self._sim.schedule(float(snapshot.t))
+                if text != self.schedule.content:
+                    self.schedule.content = text
             metrics_text = None
             if self.panels.metrics_due(time.perf_counter(), cost_s=self._metrics_cost) or force:
                 t_m = time.perf_counter()

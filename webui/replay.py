@@ -5,11 +5,14 @@
 The dashboard shows the logged cycles exactly as it showed them live (scene, belief panels, plots,
 metrics), minus the operator controls: a replay has no agent to steer. The particle cloud is the
 logged one (the writer may decimate it); the camera view shows the logged images when the run was
-logged with them. World geometry comes from ``--world`` or the log's ``world`` metadata (simulator
+logged with them, else the camera preview (a few small JPEG frames a second, scaled to the frame's
+size so that the detection boxes fit; each held until the next), else it says that no images
+were logged. World geometry comes from ``--world`` or the log's ``world`` metadata (simulator
 worlds); otherwise only the floor grid is drawn. Logs of both formats play (:mod:`hsr_bridge.runlog`).
 
 A truncated log (its writer was killed) plays up to the tear, and a log without images plays without
-the camera: the command says so on stderr and the Replay panel shows the same notes.
+the camera: the command says so on stderr and the Replay panel shows the same notes (the camera
+panel too).
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from tracker.types import Action, CameraIntrinsics, Frame, RobotConfiguration, W
 
 from ._serve import DEFAULT_PORT, open_server, serve_until_interrupted
 
-__all__ = ["ReplayCycle", "ReplayPlayer", "load_cycles", "replay_notes", "main"]
+__all__ = ["ReplayCycle", "ReplayPlayer", "NO_IMAGES_NOTE", "load_cycles", "replay_notes", "camera_note", "main"]
 
 log = logging.getLogger(__name__)
 
@@ -57,14 +60,30 @@ def _intrinsics(d: Any) -> CameraIntrinsics | None:
         return None
 
 
+NO_IMAGES_NOTE = "camera images were not logged (record with the camera preview on to see what the robot saw)"
+"""The note of a replay whose log has neither images nor a camera preview."""
+
+
+def camera_note(run: Any) -> str | None:
+    """What the camera panel of this replay shows, when it is not the full images: the preview, or nothing."""
+    if run.rgb or run.depth:
+        return None
+    preview = getattr(run, "preview", [])
+    if preview:
+        return (f"the camera shows the log's preview ({len(preview)} small JPEG frames, each held until the next), "
+                "not the full images")
+    return NO_IMAGES_NOTE
+
+
 def replay_notes(run: Any) -> list[str]:
-    """What a viewer of this replay should know about the log: truncated, images not logged."""
+    """What a viewer of this replay should know about the log: truncated, images not logged, preview only."""
     notes = []
     if run.truncated:
         notes.append(f"the run log is truncated (its writer did not finish: {run.error}); "
                      f"it plays the {len(run.snapshots)} cycles before the tear")
-    if not run.rgb and not run.depth:
-        notes.append("camera images were not logged (record with images to see what the robot saw)")
+    camera = camera_note(run)
+    if camera is not None:
+        notes.append(camera)
     return notes
 
 
@@ -75,6 +94,21 @@ def _pixels(images: dict[int, np.ndarray], cycle: int, intr: CameraIntrinsics, c
     return im if im is not None and im.shape == shape else None
 
 
+def _preview_pixels(preview: Sequence[Any], times: np.ndarray, t: float, intr: CameraIntrinsics) -> np.ndarray | None:
+    """The last preview frame at or before time ``t``, scaled to the frame's size (None before the first)."""
+    import cv2
+
+    k = int(np.searchsorted(times, t + 1e-9, side="right")) - 1
+    if k < 0:
+        return None
+    im = np.asarray(preview[k].pixels, dtype=np.uint8)
+    if im.ndim != 3 or im.shape[2] != 3:
+        return None
+    if im.shape[:2] != (intr.height, intr.width):
+        im = cv2.resize(im, (intr.width, intr.height), interpolation=cv2.INTER_LINEAR)
+    return im
+
+
 def load_cycles(run: Any) -> list[ReplayCycle]:
     """Rebuild (snapshot, frame, truth) per logged cycle from a :func:`hsr_bridge.runlog.read_run` record."""
     particles = {p.cycle: p for p in getattr(run, "particles", [])}
@@ -82,6 +116,8 @@ def load_cycles(run: Any) -> list[ReplayCycle]:
     rgb = {r.cycle: r.pixels for r in getattr(run, "rgb", [])}
     depth = {r.cycle: r.pixels for r in getattr(run, "depth", [])}
     truths = {g.cycle: g for g in getattr(run, "ground_truth", [])}
+    preview = sorted(getattr(run, "preview", []), key=lambda r: r.t)
+    preview_t = np.array([r.t for r in preview], dtype=np.float64)
     out: list[ReplayCycle] = []
     for s in run.snapshots:
         if not math.isfinite(s.t):
@@ -98,14 +134,18 @@ def load_cycles(run: Any) -> list[ReplayCycle]:
             candidates=np.zeros((0, 5)), candidate_utility=np.zeros(0), command=s.command,
             detections=tuple(s.detections), occluders=tuple(s.occluders), cycle_latency_s=s.cycle_latency_s,
             stopped=s.stopped, failed=s.failed, events=tuple(s.events),
+            relocation=np.asarray(s.relocation, np.float64),
         )
         frame = None
         f = frames.get(s.cycle)
         if f is not None:
             intr = _intrinsics(f.intrinsics)
             if intr is not None:
+                pixels = _pixels(rgb, s.cycle, intr, 3)
+                if pixels is None and preview:
+                    pixels = _preview_pixels(preview, preview_t, float(f.t), intr)
                 frame = Frame(t=float(f.t), q=snap.q, intrinsics=intr, detections=tuple(f.detections),
-                              rgb=_pixels(rgb, s.cycle, intr, 3), depth=_pixels(depth, s.cycle, intr, 0))
+                              rgb=pixels, depth=_pixels(depth, s.cycle, intr, 0))
         truth = None
         g = truths.get(s.cycle)
         if g is not None:
@@ -127,10 +167,11 @@ class ReplayPlayer:
         cycles: the logged cycles, in time order.
         speed: initial playback speed (1 = as logged; ``inf`` = as fast as the dashboard draws).
         notes: lines shown in the Replay panel (:func:`replay_notes`).
+        camera_note: a line shown under the camera image (:func:`camera_note`), or None.
     """
 
     def __init__(self, dashboard: Any, cycles: Sequence[ReplayCycle], *, speed: float = 1.0,
-                 notes: Sequence[str] = ()) -> None:
+                 notes: Sequence[str] = (), camera_note: str | None = None) -> None:
         if not cycles:
             raise ValueError("replay: the run log has no cycles")
         self.dashboard = dashboard
@@ -156,6 +197,7 @@ class ReplayPlayer:
             self.speed_group.on_click(lambda e: self.set_speed(REPLAY_SPEEDS[self.speed_group.value]))
             self.position = gui.add_markdown("")
             self.notes_panel = gui.add_markdown("\n\n".join(f"**Note:** {n}" for n in self.notes))
+        dashboard.panels.set_image_note(f"**Note:** {camera_note}" if camera_note else "")
         self.seek(0)
 
     # ------------------------------------------------------------------------- controls
@@ -291,7 +333,7 @@ def build_replay(path: str, *, world: str | None = None, host: str = "127.0.0.1"
     dashboard = Dashboard(server, None, config=config, world_map=world_map, meshes=meshes, mode="replay",
                           with_truth=any(c.truth is not None for c in cycles),
                           title=f"activetrack replay · {path.rsplit('/', 1)[-1]}")
-    player = ReplayPlayer(dashboard, cycles, speed=speed, notes=replay_notes(run))
+    player = ReplayPlayer(dashboard, cycles, speed=speed, notes=replay_notes(run), camera_note=camera_note(run))
     return server, dashboard, player
 
 

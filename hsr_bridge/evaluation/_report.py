@@ -308,7 +308,8 @@ def _plot_time_analysis(results: list[TrialResult], path: Path) -> None:
     ax[0].set_ylabel("distance to target (m)")
     ax[0].legend(loc="upper right")
     b = np.array(tl["belief"])
-    for i, (name, col) in enumerate(zip(("Visible", "Occluded", "Disappearance", "Irrecoverable"), ("tab:red", "tab:blue", "tab:green", "tab:gray"))):
+    from ..palette import CONTEXT_COLORS, CONTEXT_NAMES  # the dashboard's colours of the contexts
+    for i, (name, col) in enumerate(zip(CONTEXT_NAMES, CONTEXT_COLORS)):
         ax[1].plot(t, b[:, i], color=col, label=name)
     ax[1].set_ylabel("b(context)")
     ax[1].legend(loc="upper right", fontsize=8, ncol=4)

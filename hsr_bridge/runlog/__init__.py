@@ -39,6 +39,10 @@ topic                            type (encoding)                                
                                                                                  only with ``include_images``
 ``/activetrack/depth``           ``sensor_msgs/msg/Image`` (CDR)                 the same frame: ``16UC1`` mm,
                                                                                  only with ``include_images``
+``/activetrack/camera_preview``  ``sensor_msgs/msg/CompressedImage`` (CDR)       a small JPEG of the frame, a few
+                                                                                 a second, only without
+                                                                                 ``include_images`` (may show
+                                                                                 people; ``camera_preview=False``)
 ===============================  ==============================================  ===============================
 
 JSON has no NaN or infinity: such values are written as ``null`` and read back as NaN. A metadata

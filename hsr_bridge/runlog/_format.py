@@ -26,11 +26,12 @@ import numpy as np
 from tracker.types import BoxOccluder, CameraIntrinsics, Command, Detection, RobotConfiguration, SphereOccluder
 
 __all__ = [
-    "FORMAT", "TOPICS", "FRAMES", "SCHEMAS", "ROS_TYPES",
-    "to_json", "array_from_json", "command_to_json", "command_from_json", "detection_to_json", "detection_from_json",
+    "FORMAT", "TOPICS", "FRAMES", "SCHEMAS", "ROS_TYPES", "PREVIEW_ROS_TYPE",
+    "to_json", "array_from_json", "matrix_from_json", "RELOCATION_SHAPE", "command_to_json", "command_from_json", "detection_to_json", "detection_from_json",
     "occluder_to_json", "occluder_from_json",
     "ros2msg_definition", "log_time_ns", "stamp", "twist_msg", "odometry_msg", "joint_state_msg", "camera_info_msg",
-    "estimate_msg", "point_cloud_msg", "point_cloud_from_msg", "rgb_msg", "rgb_from_msg", "depth_msg", "depth_from_msg",
+    "estimate_msg", "point_cloud_msg", "point_cloud_from_msg", "rgb_msg", "rgb_from_msg", "preview_msg", "depth_msg",
+    "depth_from_msg",
     "markers_msg", "legacy_point_cloud_from_json", "legacy_image_from_json",
 ]
 
@@ -52,6 +53,7 @@ TOPICS = {
     "markers": "/activetrack/markers",
     "depth": "/activetrack/depth",
     "rgb": "/activetrack/rgb",
+    "preview": "/activetrack/camera_preview",
 }
 """Channel key -> topic (the table of the package docstring)."""
 
@@ -77,7 +79,12 @@ ROS_TYPES = {
     "depth": "sensor_msgs/msg/Image",
     "rgb": "sensor_msgs/msg/CompressedImage",
 }
-"""Channel key -> ROS 2 type of the channels written as CDR; the other channels are JSON (:data:`SCHEMAS`)."""
+"""Channel key -> ROS 2 type of the standard channels written as CDR; the other channels are JSON
+(:data:`SCHEMAS`), but for the camera preview (:data:`PREVIEW_ROS_TYPE`)."""
+
+PREVIEW_ROS_TYPE = "sensor_msgs/msg/CompressedImage"
+"""ROS 2 type (CDR) of the ``preview`` channel: the small JPEG camera preview a log keeps when it has no full
+images (so never beside ``rgb`` and ``depth``, which is why it is not one of :data:`ROS_TYPES`)."""
 
 MSG_DIR = Path(__file__).with_name("msg")
 _PRIMITIVES = frozenset(("bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
@@ -145,6 +152,9 @@ SCHEMAS: dict[str, tuple[str, dict]] = {
             "best_utility": _NUM_OR_NULL, "cycle_latency_s": {"type": "number"},
             "stopped": {"type": "boolean"}, "failed": {"type": "boolean"},
             "events": {"type": "array", "items": {"type": "string"}},
+            "relocation": {"type": "array", "items": _ARRAY,
+                           "description": "per action (Track, Search, ActiveMove): [probability that it re-locates "
+                                          "the target, expected duration (s)]; null where none was computed"},
         },
     }),
     "frame": ("activetrack.Frame", {
@@ -206,6 +216,19 @@ def array_from_json(x: Any, n: int | None = None) -> np.ndarray:
         return np.full(n or 0, np.nan)
     a = np.array([np.nan if v is None else v for v in x], dtype=np.float64)
     return a
+
+
+RELOCATION_SHAPE = (3, 2)
+"""Shape of ``Snapshot.relocation``: a row per action (Track, Search, ActiveMove), (probability, duration s)."""
+
+
+def matrix_from_json(x: Any, shape: tuple[int, int]) -> np.ndarray:
+    """Read back a nested list written by :func:`to_json` (None -> NaN); missing or malformed: all NaN."""
+    try:
+        a = np.array([[np.nan if v is None else float(v) for v in row] for row in x], dtype=np.float64)
+    except (TypeError, ValueError):
+        return np.full(shape, np.nan)
+    return a if a.shape == shape else np.full(shape, np.nan)
 
 
 def command_to_json(c: Command) -> dict:
@@ -361,8 +384,23 @@ def rgb_msg(t: float, rgb: np.ndarray) -> dict:
     return {"header": _header(t, "camera"), "format": "png", "data": png.tobytes()}
 
 
+def preview_msg(t: float, rgb: np.ndarray, *, max_width: int, jpeg_quality: int) -> dict:
+    """``sensor_msgs/CompressedImage`` (JPEG) of an (H, W, 3) uint8 RGB image shrunk to at most ``max_width``
+    pixels wide (aspect kept; a narrower image is kept as it is): the run log's small camera preview."""
+    import cv2
+
+    img = np.ascontiguousarray(np.asarray(rgb, dtype=np.uint8)[:, :, :3])
+    h, w = img.shape[:2]
+    if w > max_width:
+        img = cv2.resize(img, (int(max_width), max(1, round(h * max_width / w))), interpolation=cv2.INTER_AREA)
+    ok, jpg = cv2.imencode(".jpg", np.ascontiguousarray(img[:, :, ::-1]), [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+    if not ok:
+        raise ValueError("run log: the camera preview does not encode as JPEG")
+    return {"header": _header(t, "camera"), "format": "jpeg", "data": jpg.tobytes()}
+
+
 def rgb_from_msg(msg: Any) -> np.ndarray:
-    """The (H, W, 3) uint8 RGB image of a decoded :func:`rgb_msg`."""
+    """The (H, W, 3) uint8 RGB image of a decoded :func:`rgb_msg` or :func:`preview_msg`."""
     import cv2
 
     bgr = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)

@@ -15,7 +15,7 @@ from tracker.metrics import MIN_LOSS_S, RELOCATION_DISTANCE_M, CycleRecord, Metr
 from tracker.types import Command, Detection
 
 from ._format import (
-    TOPICS, array_from_json, command_from_json, depth_from_msg, detection_from_json, legacy_image_from_json,
+    RELOCATION_SHAPE, TOPICS, array_from_json, matrix_from_json, command_from_json, depth_from_msg, detection_from_json, legacy_image_from_json,
     legacy_point_cloud_from_json, occluder_from_json, point_cloud_from_msg, rgb_from_msg,
 )
 
@@ -52,6 +52,8 @@ class SnapshotRecord:
     stopped: bool
     failed: bool
     events: tuple[str, ...]
+    relocation: np.ndarray = field(default_factory=lambda: np.full(RELOCATION_SHAPE, np.nan))
+    """(3, 2) ``Snapshot.relocation``; all NaN in a log written before it was recorded."""
 
 
 @dataclass(frozen=True)
@@ -115,7 +117,8 @@ class ParticleRecord:
 
 @dataclass(frozen=True)
 class ImageRecord:
-    """A cycle's logged camera image (only in logs written with ``include_images``)."""
+    """A cycle's logged camera image (full images only in logs written with ``include_images``; the
+    camera preview, smaller and JPEG, in the others unless it was turned off)."""
 
     cycle: int
     t: float
@@ -136,6 +139,8 @@ class RunRecord:
     particles: list[ParticleRecord] = field(default_factory=list)
     rgb: list[ImageRecord] = field(default_factory=list)
     depth: list[ImageRecord] = field(default_factory=list)
+    preview: list[ImageRecord] = field(default_factory=list)
+    """The camera preview: small JPEG frames, a few per second (empty with full images or when turned off)."""
     truncated: bool = False
     """The file did not end properly (the writer was killed); everything before the tear is here."""
     error: str | None = None
@@ -172,6 +177,7 @@ def _snapshot_from(d: Mapping) -> SnapshotRecord:
         cycle_latency_s=float(d.get("cycle_latency_s") or 0.0),
         stopped=bool(d.get("stopped", False)), failed=bool(d.get("failed", False)),
         events=tuple(str(e) for e in d.get("events", [])),
+        relocation=matrix_from_json(d.get("relocation"), RELOCATION_SHAPE),
     )
 
 
@@ -236,6 +242,8 @@ def _add_message(run: RunRecord, key: str, msg: Any, cdr: bool, cycle: int, t: f
         run.particles.append(ParticleRecord(cycle=cycle, t=t, positions=positions, weights=weights))
     elif key == "rgb":
         run.rgb.append(ImageRecord(cycle, t, rgb_from_msg(msg) if cdr else legacy_image_from_json(msg)))
+    elif key == "preview":
+        run.preview.append(ImageRecord(cycle, t, rgb_from_msg(msg)))
     elif key == "depth":
         run.depth.append(ImageRecord(cycle, t, depth_from_msg(msg) if cdr else legacy_image_from_json(msg)))
 
@@ -246,7 +254,7 @@ def read_run(path: str | Path, *, with_particles: bool = False, with_images: boo
     Args:
         path: the ``.mcap`` file.
         with_particles: also decode the particle clouds (larger; the metrics do not need them).
-        with_images: also decode the camera images, when they were logged.
+        with_images: also decode the camera images and the camera preview, when they were logged.
 
     Raises:
         FileNotFoundError: no such file.
@@ -260,7 +268,7 @@ def read_run(path: str | Path, *, with_particles: bool = False, with_images: boo
     run = RunRecord(path=path)
     wanted = {"snapshot", "frame", "operator", "ground_truth"}
     wanted |= {"particles"} if with_particles else set()
-    wanted |= {"rgb", "depth"} if with_images else set()
+    wanted |= {"rgb", "depth", "preview"} if with_images else set()
     key_of = {v: k for k, v in TOPICS.items()}
     channels: dict[int, Any] = {}
     schemas: dict[int, Any] = {}

@@ -19,9 +19,9 @@ from tracker.snapshot import Snapshot
 from tracker.types import Frame
 
 from ._format import (
-    FORMAT, ROS_TYPES, SCHEMAS, TOPICS, camera_info_msg, command_to_json, depth_msg, detection_to_json,
-    estimate_msg, joint_state_msg, log_time_ns, markers_msg, occluder_to_json, odometry_msg, point_cloud_msg,
-    rgb_msg, ros2msg_definition, to_json, twist_msg,
+    FORMAT, PREVIEW_ROS_TYPE, RELOCATION_SHAPE, ROS_TYPES, SCHEMAS, TOPICS, camera_info_msg, command_to_json, depth_msg,
+    detection_to_json, estimate_msg, joint_state_msg, log_time_ns, markers_msg, occluder_to_json, odometry_msg,
+    point_cloud_msg, preview_msg, rgb_msg, ros2msg_definition, to_json, twist_msg,
 )
 
 __all__ = ["RunLogOptions", "RunLogWriter", "make_listener"]
@@ -39,6 +39,17 @@ class RunLogOptions:
     """At most this many particles per cloud (an even stride through the set)."""
     compression: Literal["zstd", "lz4", "none"] = "zstd"
     """Chunk compression."""
+    preview_hz: float = 3.0
+    """The camera preview keeps at most this many frames per second of frame time (> 0)."""
+    preview_max_width: int = 160
+    """A preview frame is shrunk to at most this many pixels wide (aspect kept)."""
+    preview_jpeg_quality: int = 70
+    """JPEG quality (1-100) of a preview frame."""
+
+    def preview_description(self) -> str:
+        """How the preview is kept, in words (the log's ``camera_preview`` metadata)."""
+        return (f"{self.preview_hz:g} frames/s at most, at most {self.preview_max_width} px wide, "
+                f"JPEG quality {self.preview_jpeg_quality}")
 
 
 def _truth_fields(truth: GroundTruth | Mapping[str, Any]) -> tuple[Any, Any, dict]:
@@ -62,6 +73,10 @@ class RunLogWriter:
         path: the ``.mcap`` file to create (overwritten).
         include_images: also write the frames' depth (``sensor_msgs/Image`` ``16UC1``, mm) and RGB
             (``sensor_msgs/CompressedImage``, lossless PNG) images.
+        camera_preview: keep a small camera preview of the frames' RGB (``/activetrack/camera_preview``,
+            ``sensor_msgs/CompressedImage`` JPEG, rate and size in ``options``) so that a replay shows
+            what the robot saw; it may show people. Not written with ``include_images`` (the full
+            images are there).
         config: the run's configuration, stored in the ``activetrack`` metadata record.
         metadata: further string key/values for that record (scenario, seed, method...).
         options: flush interval, particle decimation, compression.
@@ -72,6 +87,7 @@ class RunLogWriter:
         path: str | Path,
         *,
         include_images: bool = False,
+        camera_preview: bool = True,
         config: TrackerConfig | None = None,
         metadata: Mapping[str, str] | None = None,
         options: RunLogOptions | None = None,
@@ -82,6 +98,12 @@ class RunLogWriter:
         self.path = Path(path)
         self.include_images = include_images
         self.options = options or RunLogOptions()
+        self.camera_preview = bool(camera_preview) and not include_images
+        if self.camera_preview and not (self.options.preview_hz > 0 and self.options.preview_max_width > 0
+                                        and 1 <= self.options.preview_jpeg_quality <= 100):
+            raise ValueError(f"run log: the camera preview needs preview_hz > 0, preview_max_width > 0 and a JPEG "
+                             f"quality in 1-100, got {self.options.preview_description()}")
+        self._last_preview_t = -math.inf
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
         if self.options.compression not in comp:
             raise ValueError(f"run log: compression must be zstd, lz4 or none, got {self.options.compression!r}")
@@ -94,8 +116,11 @@ class RunLogWriter:
         for key, topic in TOPICS.items():
             if key in ("depth", "rgb") and not include_images:
                 continue
-            if key in ROS_TYPES:
-                datatype, text = ROS_TYPES[key], ros2msg_definition(ROS_TYPES[key])
+            if key == "preview" and not self.camera_preview:
+                continue
+            datatype = PREVIEW_ROS_TYPE if key == "preview" else ROS_TYPES.get(key)
+            if datatype is not None:
+                text = ros2msg_definition(datatype)
                 schema_id = self._writer.register_schema(name=datatype, encoding="ros2msg", data=text.encode())
                 self._encoders[key] = serialize_dynamic(datatype, text)[datatype]
                 self._channels[key] = self._writer.register_channel(topic=topic, message_encoding="cdr", schema_id=schema_id)
@@ -104,7 +129,8 @@ class RunLogWriter:
                 schema_id = self._writer.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
                 self._channels[key] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
         meta = {"format": FORMAT, "started_wall_time": repr(time.time()),
-                "include_images": str(bool(include_images))}
+                "include_images": str(bool(include_images)),
+                "camera_preview": self.options.preview_description() if self.camera_preview else "off"}
         if config is not None:
             meta["config"] = json.dumps(to_json(config.to_dict()))
         if metadata:
@@ -180,6 +206,7 @@ class RunLogWriter:
                 "cycle_latency_s": to_json(float(snapshot.cycle_latency_s)),
                 "stopped": bool(snapshot.stopped), "failed": bool(snapshot.failed),
                 "events": [str(e) for e in snapshot.events],
+                "relocation": _relocation_json(snapshot),
             }, sequence=k)
             self._add("command", t, twist_msg(snapshot.command), sequence=k)
             self._add("odometry", t, odometry_msg(t, snapshot.q), sequence=k)
@@ -225,6 +252,13 @@ class RunLogWriter:
                 self._add("depth", frame.t, depth_msg(frame.t, frame.depth), sequence=k)
             if frame.rgb is not None and np.ndim(frame.rgb) == 3 and np.shape(frame.rgb)[2] == 3:
                 self._add("rgb", frame.t, rgb_msg(frame.t, frame.rgb), sequence=k)
+        elif self.camera_preview and frame.rgb is not None and np.ndim(frame.rgb) == 3 and np.shape(frame.rgb)[2] >= 3:
+            t = float(frame.t)
+            # At most preview_hz frames per second of frame time; a clock that went back starts over.
+            if t - self._last_preview_t >= 1.0 / self.options.preview_hz or t < self._last_preview_t:
+                self._last_preview_t = t
+                self._add("preview", t, preview_msg(t, frame.rgb, max_width=self.options.preview_max_width,
+                                                    jpeg_quality=self.options.preview_jpeg_quality), sequence=k)
 
     def _write_particles(self, k: int, t: float, snapshot: Snapshot) -> None:
         pts = np.asarray(snapshot.particles, dtype=np.float64).reshape(-1, 3)
@@ -261,6 +295,12 @@ class RunLogWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _relocation_json(snapshot: Snapshot) -> list | None:
+    """``Snapshot.relocation`` as nested JSON lists (null for NaN), or None when it has another shape."""
+    rel = np.asarray(snapshot.relocation, dtype=np.float64)
+    return to_json(rel) if rel.shape == RELOCATION_SHAPE else None
 
 
 def make_listener(writer: RunLogWriter, *, agent: Any = None,
