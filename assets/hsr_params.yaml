@@ -15,6 +15,7 @@ activetrack:
       depth_info: /head_rgbd_sensor/depth_registered/camera_info
       scan: /scan                                      # "" to ignore the laser
       ground_truth: ""                                 # fake HSR only
+      stop: /activetrack/stop                          # std_msgs/Bool: true = stop, false = resume ("" = none)
     frames:
       map: map
       odom: odom

@@ -289,7 +289,7 @@ def test_agent_tracks_through_occlusion_against_fake_hsr_over_dds(tmp_path):
                                  "--wait-for-subscriber"),
                             cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     agent = subprocess.Popen(activetrack("run", "--ros", "--params", str(REPO / "assets" / "fake_hsr_params.yaml"), "--world", "lab",
-                                  "--no-dashboard", "--log", str(log), "--duration", "60", "--seed", "4"),
+                                  "--no-dashboard", "--log", str(log), "--duration", "60", "--seed", "4", "--autostart"),
                              cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 85.0

@@ -132,7 +132,7 @@ def test_agent_stops_reconnects_and_resumes_when_the_fake_hsr_is_killed_and_rest
     listener = _TwistListener(params.topics.cmd_vel)
     fakes = [subprocess.Popen(activetrack(*FAKE_ARGS), cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)]
     agent = subprocess.Popen(activetrack("run", "--ros", "--params", str(PARAMS), "--world", "lab", "--no-dashboard",
-                                  "--log", str(log), "--duration", "90", "--seed", "4"),
+                                  "--log", str(log), "--duration", "90", "--seed", "4", "--autostart"),
                              cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     agent_pid = agent.pid
 

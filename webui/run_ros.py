@@ -6,11 +6,17 @@ topics that are live and, after ``liveness.startup_wait_s``, warns about the sil
 state goes out on ROS 2 topics for rviz2 and Foxglove (:mod:`hsr_bridge.ros.state_topics`, parameter
 section ``state_topics``).
 
+The base starts stopped (the safety layer's latched stop) until an operator resumes: the
+dashboard's Resume, or ``False`` on the std_msgs/Bool topic ``topics.stop`` (default
+``/activetrack/stop``; ``True`` there is a Stop, for runs with ``--no-dashboard``). A run restarted
+after a crash therefore never drives on before someone looked. ``--autostart`` skips the wait
+(runs against the fake HSR, tests).
+
 Usage::
 
     activetrack run --ros [--params FILE] [--world W] [--config TOML] [--no-dashboard]
-                          [--log RUN.mcap] [--duration S] [--seed N] [--method M] [--port P]
-                          [--host H] [--token TOKEN | --insecure]
+                          [--log RUN.mcap [--no-camera-preview]] [--duration S] [--seed N] [--method M] [--port P]
+                          [--host H] [--token TOKEN | --insecure] [--autostart]
 
 A dashboard on a non-loopback ``--host`` needs ``--token`` (default: env ``ACTIVETRACK_TOKEN``;
 browsers without it watch but cannot operate, STOP excepted) or ``--insecure``; otherwise the
@@ -42,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default=None, help="tracker config TOML (default: paper defaults)")
     p.add_argument("--no-dashboard", action="store_true", help="run headless")
     p.add_argument("--log", default=None, metavar="RUN.mcap", help="write the run log here")
+    p.add_argument("--no-camera-preview", action="store_true",
+                   help="keep no camera preview in the run log (by default a few small JPEG frames a second; they may show people)")
     p.add_argument("--duration", type=seconds, default=None, metavar="S", help="stop after S seconds (default: run until Ctrl+C)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the agent's random generator")
     p.add_argument("--method", choices=METHODS, default=None, help="decision method (default: the config's, despot)")
@@ -52,7 +60,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="operator token: browsers must enter it to operate (STOP excepted); default: $ACTIVETRACK_TOKEN")
     p.add_argument("--insecure", action="store_true",
                    help="allow a non-loopback --host without a token (every browser operates)")
+    p.add_argument("--autostart", action="store_true",
+                   help="drive at once; by default the base stays stopped until an operator resumes "
+                        "(dashboard Resume, or False on the params' topics.stop, /activetrack/stop)")
     return p
+
+
+SWITCH_INTERVAL_S = 0.0005
+"""The interpreter's thread switch interval while ``run`` runs (Python's default: 5 ms). The
+dashboard's event loop, which receives STOP from the browser, waits up to one interval for the
+interpreter each time it wakes while the agent's cycle computes, and it wakes several times per
+message; measured with ``bench/stop_latency.py`` (README, Reliability)."""
+
+STARTUP_STOP_REASON = "start-up: waiting for an operator's Resume"
+"""The latched stop a run starts with (without ``--autostart``)."""
 
 
 class RosSession:
@@ -111,11 +132,22 @@ def start_session(args: argparse.Namespace) -> RosSession:
     from tracker.runner import AgentRunner
 
     params = load_params(args.params or asset_path("hsr_params.yaml"))
+    autostart = bool(getattr(args, "autostart", False))
+    if args.no_dashboard and not autostart and not params.topics.stop:
+        raise ValueError("--no-dashboard with topics.stop disabled leaves no way to resume the base; "
+                         "pass --autostart or set topics.stop")
     config = TrackerConfig.load(args.config) if args.config else TrackerConfig()
     world_map, world = _world(args.world if args.world is not None else params.world, params)
     robot = RosRobot(params, config)
     agent = TrackerAgent(config, world=world_map, seed=args.seed, method=args.method)
     runner = AgentRunner(robot, agent)
+    # The robot zeroes every twist while the operator's stop is latched (the watchdog's trips are
+    # not latched and already zero the agent's command), so a cycle in flight when Stop came cannot
+    # drive the base again; the stop topic reaches the agent the dashboard's buttons reach.
+    robot.base_hold = lambda: runner.agent.safety.stop_reason is not None
+    robot.on_stop_request = lambda stop: _stop_request(runner, params.topics.stop, stop)
+    if not autostart:
+        agent.request_stop(STARTUP_STOP_REASON)
     state = None
     if params.state_topics.enabled:
         from hsr_bridge.ros.state_topics import StatePublisher
@@ -129,7 +161,8 @@ def start_session(args: argparse.Namespace) -> RosSession:
 
         writer = RunLogWriter(args.log, config=config, metadata={
             "backend": "ros", "params": str(args.params or "hsr_params.yaml"), "world": world.name if world else "",
-            "seed": str(args.seed), "method": args.method or config.planner.method})
+            "seed": str(args.seed), "method": args.method or config.planner.method},
+            camera_preview=not args.no_camera_preview)
         runner.add_listener(make_listener(writer, agent=agent, ground_truth=truth_fn))
     dashboard = url = None
     if not args.no_dashboard:
@@ -143,6 +176,15 @@ def start_session(args: argparse.Namespace) -> RosSession:
         url = f"http://{args.host}:{server.get_port()}"
     runner.start()
     return RosSession(robot, agent, runner, writer, dashboard, url, state)
+
+
+def _stop_request(runner: Any, topic: str, stop: bool) -> None:
+    """A message on the stop topic: True latches the operator stop, False resumes."""
+    if stop:
+        runner.agent.request_stop(f"operator stop ({topic})")
+    else:
+        runner.agent.resume()
+    print(f"activetrack run: {'stop' if stop else 'resume'} from {topic}", flush=True)
 
 
 def _report_topics(session: RosSession, wait_s: float) -> None:
@@ -165,6 +207,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("activetrack run: only the ROS 2 backend exists; pass --ros (the simulator runs with `activetrack demo`)", file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     from hsr_bridge.detectors import DetectorConfigError
     from hsr_bridge.ros.params import ParamsError
     from tracker.config import ConfigError
@@ -182,6 +225,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _terminate)  # SIGTERM stops the base like Ctrl+C does
     if session.url:
         print(f"activetrack run: dashboard at {session.url}", flush=True)
+    stop_topic = session.robot.params.topics.stop
+    if session.agent.safety.stop_reason == STARTUP_STOP_REASON:
+        ways = [w for w in ("Resume on the dashboard" if session.url else "",
+                            f"ros2 topic pub --once {stop_topic} std_msgs/msg/Bool '{{data: false}}'" if stop_topic else "") if w]
+        print(f"activetrack run: base stopped until an operator resumes ({' or '.join(ways)}); --autostart skips this",
+              flush=True)
+    if stop_topic:
+        print(f"activetrack run: Stop / Resume without a browser: std_msgs/Bool on {stop_topic} (true = stop, false = resume)",
+              flush=True)
     if session.state is not None:
         rate = session.robot.params.state_topics.rate_hz
         print(f"activetrack run: tracker state on {', '.join(session.state.topics.values())} "

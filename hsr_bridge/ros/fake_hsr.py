@@ -4,11 +4,13 @@ Publishes odometry (``odom`` -> ``base_footprint``), joint states (head pan/tilt
 RGB image (rgb8, flat colours), registered depth (16UC1 millimetres, or 32FC1 metres with
 ``--depth-encoding 32FC1`` as Gazebo does), both camera_infos and the laser scan, once per
 simulator perception period (``camera.perception_rate``, paced to wall-clock time); obeys
-``cmd_vel`` (Twist, SensorDataQoS like the real base, zeroed 0.5 s after the last message) and
+``cmd_vel`` (Twist, SensorDataQoS like the real base, zeroed 0.5 s after the last message, as the
+HSR's base does: a driver that dies mid-motion leaves the base stopped, never driving on) and
 the head ``JointTrajectory`` topic (last point's positions become the head goal). Ground truth
-(target position and visibility, robot configuration, scenario time, and how many commands
-arrived) goes out as JSON on a separate debug topic, never on an HSR topic, and with
-``--report FILE`` into a JSON file rewritten every second and at exit.
+(target position and visibility, robot configuration, scenario time, how many commands arrived,
+the twist the base applied this step and the age of the last cmd_vel) goes out as JSON on a
+separate debug topic, never on an HSR topic, and with ``--report FILE`` into a JSON file
+rewritten every second and at exit.
 
 Usage::
 
@@ -88,7 +90,10 @@ class FakeHSR:
         self._twist = (0.0, 0.0, 0.0)
         self._twist_wall = -math.inf
         self._head_goal: tuple[float | None, float | None] = (None, None)
-        self.counts = {"cmd_vel": 0, "cmd_vel_nonzero": 0, "head_goals": 0, "head_goals_bad": 0, "frames": 0}
+        self.counts = {"cmd_vel": 0, "cmd_vel_nonzero": 0, "head_goals": 0, "head_goals_bad": 0, "frames": 0,
+                       "cmd_vel_timeouts": 0}
+        self._applied: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._cmd_age: float | None = None
         self._start_q: list[float] | None = None
         self._q: list[float] | None = None
         self._path_length = 0.0
@@ -144,7 +149,12 @@ class FakeHSR:
 
         now = time.monotonic()
         with self._lock:
-            twist = self._twist if now - self._twist_wall <= CMD_VEL_TIMEOUT_S else (0.0, 0.0, 0.0)
+            age = now - self._twist_wall
+            twist = self._twist if age <= CMD_VEL_TIMEOUT_S else (0.0, 0.0, 0.0)
+            if age > CMD_VEL_TIMEOUT_S and any(self._applied):
+                self.counts["cmd_vel_timeouts"] += 1  # the base timed out on a moving command
+            self._applied = twist
+            self._cmd_age = age if math.isfinite(age) else None
             pan, tilt = self._head_goal
         self.sim.command(Command(vx=twist[0], vy=twist[1], wz=twist[2], pan=pan, tilt=tilt))
         frame = self.sim.observe()
@@ -233,7 +243,8 @@ class FakeHSR:
 
     def _truth_dict(self, frame: Any, stamp_s: float) -> dict[str, Any]:
         gt = self.sim.ground_truth() if hasattr(self.sim, "ground_truth") else None
-        out: dict[str, Any] = {"stamp": stamp_s, "sim_t": float(frame.t), "q": self._q}
+        out: dict[str, Any] = {"stamp": stamp_s, "sim_t": float(frame.t), "q": self._q,
+                               "base_twist": list(self._applied), "cmd_age_s": self._cmd_age}
         target = visible = None
         if gt is not None:
             get = gt.get if isinstance(gt, dict) else (lambda k, d=None: getattr(gt, k, d))

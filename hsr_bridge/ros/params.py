@@ -77,6 +77,12 @@ class TopicNames(_Params):
     """sensor_msgs/LaserScan (optional; "" to ignore)."""
     ground_truth: str = ""
     """std_msgs/String JSON from the fake HSR (debug only; "" on the real robot)."""
+    stop: str = "/activetrack/stop"
+    """std_msgs/Bool operator Stop (True) and Resume (False) without a browser ("" to disable)."""
+
+    def _check(self, key: str) -> None:
+        if self.stop and not _ABSOLUTE_NAME.fullmatch(self.stop):
+            raise ParamsError(f"{key}.stop: {self.stop!r} is not an absolute ROS name such as /activetrack/stop (or \"\" to disable)")
 
 
 @dataclass(frozen=True)

@@ -15,8 +15,17 @@ floored to a whole second), so times stay small; ground truth uses the same orig
 
 Outputs: the base twist is republished by a timer at ``command.rate_hz`` while non-zero (the
 HSR zeroes velocity after 0.5 s without a command), replaced by zero when the agent's last
-command is older than ``command.hold_s`` or the odometry older than ``safety.input_stale_s``;
-head goals go out as a one-point JointTrajectory whose duration follows the head speed limit.
+command is older than ``command.hold_s`` or the odometry older than ``safety.input_stale_s``.
+A stop never waits for that timer: a zero base command while the base is moving (the operator's
+Stop, the watchdog, the end of an action) is published at once, from the :meth:`RosRobot.command`
+call itself, and while :attr:`RosRobot.base_hold` says so (``activetrack run`` wires it to the
+safety layer's latched stop) every twist is zero, so a cycle that was already computing when Stop
+came cannot drive the base again. Head goals go out as a one-point JointTrajectory whose duration
+follows the head speed limit.
+
+Operator Stop and Resume without a browser: std_msgs/Bool on ``topics.stop`` (default
+``/activetrack/stop``; True stops, False resumes) calls :attr:`RosRobot.on_stop_request`. The
+subscription is volatile: a restarted run never acts on a message published before it started.
 Both pass :func:`tracker.safety.clamp_command`, the safety layer's one clamp, as the last line
 before the robot: the head goals when they are sent (joint range), every published twist against
 the one published before it (speed, yaw rate, acceleration at the publisher's rate).
@@ -230,6 +239,19 @@ class RosRobot:
         sub("scan", LaserScan, t.scan, self._on_scan)
         if t.ground_truth:
             self.node.create_subscription(String, t.ground_truth, lambda m: self._guarded("ground_truth", self._on_truth, m), 10)
+        self.on_stop_request: Callable[[bool], None] | None = None
+        """Called with True (stop) or False (resume) for each message on ``topics.stop``."""
+        self.stop_requests: Counter[str] = Counter()
+        """Messages received on ``topics.stop``: ``"stop"`` and ``"resume"``."""
+        if t.stop:
+            from rclpy.qos import DurabilityPolicy
+            from std_msgs.msg import Bool
+
+            # Reliable (an operator's stop must not be dropped) and volatile (never a message from
+            # before this node started, e.g. a latched Resume from before a crash).
+            stop_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                                  durability=DurabilityPolicy.VOLATILE)
+            self.node.create_subscription(Bool, t.stop, self._on_stop_topic, stop_qos)
 
         self._Twist = Twist
         self._JointTrajectory = JointTrajectory
@@ -237,6 +259,9 @@ class RosRobot:
         self._head_pub = self.node.create_publisher(JointTrajectory, t.head_trajectory, head_qos)
         self.twists_sent = 0
         self.head_goals_sent = 0
+        self.base_hold: Callable[[], bool] | None = None
+        """While this returns True, every twist published is zero (``activetrack run``: the latched stop)."""
+        self._cmd_lock = threading.Lock()  # the twist state; never held by the sensor callbacks
         self._base_cmd = Command()
         self._base_cmd_wall = -math.inf
         self._sent_cmd = Command()
@@ -347,6 +372,22 @@ class RosRobot:
                 data={k: v for k, v in data.items() if k not in ("target", "visible", "q", "target_status")},
             ))
 
+    def _on_stop_topic(self, msg: Any) -> None:
+        stop = bool(msg.data)
+        self.stop_requests["stop" if stop else "resume"] += 1
+        self._logger.info(f"{'stop' if stop else 'resume'} requested on {self.params.topics.stop}")
+        handler = self.on_stop_request
+        if handler is None:
+            if stop:  # nobody to latch it: at least stop the base now
+                self.command(Command.stop())
+            return
+        try:
+            handler(stop)
+        except Exception as err:  # never take the executor down; a failed Stop still stops the base
+            self._warnings.warn("stop_topic", f"{self.params.topics.stop} handler failed: {type(err).__name__}: {err}")
+            if stop:
+                self.command(Command.stop())
+
     # -- Robot protocol ---------------------------------------------------------------------------
     def observe(self) -> Frame | None:
         """The newest synchronised frame not returned before, or None (see the module docstring)."""
@@ -438,18 +479,43 @@ class RosRobot:
         """Send one command: the base twist is held and republished, head goals go out now.
 
         The twist is clamped where it is published (:meth:`_publish_twist`); the head goals are
-        clipped to the joint range here, by the same clamp.
+        clipped to the joint range here, by the same clamp. A zero base command (or any command
+        while :attr:`base_hold` holds) stops a moving base at once: the zero twist is published
+        before this call returns, not at the next tick of the timer.
         """
         if self._closed:
             return
         # The head goals alone: with no twist, the acceleration limit (and so dt) plays no part.
         head = clamp_command(Command(pan=command.pan, tilt=command.tilt), Command(), 0.0, self.config.limits)
         now = time.monotonic()
-        with self._lock:
-            self._base_cmd = Command(vx=command.vx, vy=command.vy, wz=command.wz)
+        base = Command(vx=command.vx, vy=command.vy, wz=command.wz)
+        if self._held():
+            base = Command()
+        with self._cmd_lock:
+            self._base_cmd = base
             self._base_cmd_wall = now
+            if base.is_base_zero and not self._sent_cmd.is_base_zero:
+                self._send_twist_locked(Command())  # the stop goes out now
+                self._zeros_left = max(self.params.command.zero_repeats - 1, 0)
         if head.pan is not None or head.tilt is not None:
             self._send_head(head.pan, head.tilt, now)
+
+    def _held(self) -> bool:
+        hold = self.base_hold
+        if hold is None:
+            return False
+        try:
+            return bool(hold())
+        except Exception:  # a broken hold keeps the base stopped
+            return True
+
+    def _send_twist_locked(self, cmd: Command) -> None:
+        """Publish ``cmd``'s twist and remember it as the last one sent (``_cmd_lock`` held)."""
+        msg = self._Twist()
+        msg.linear.x, msg.linear.y, msg.angular.z = float(cmd.vx), float(cmd.vy), float(cmd.wz)
+        self._cmd_pub.publish(msg)
+        self._sent_cmd = cmd
+        self.twists_sent += 1
 
     def _send_head(self, pan: float | None, tilt: float | None, now: float) -> None:
         with self._lock:
@@ -487,9 +553,11 @@ class RosRobot:
             return
         now = time.monotonic()
         pc = self.params.command
-        with self._lock:
-            odom_fresh = self._odom_wall is not None and now - self._odom_wall <= self.config.safety.input_stale_s
-            if now - self._base_cmd_wall > pc.hold_s:
+        odom_wall = self._odom_wall
+        odom_fresh = odom_wall is not None and now - odom_wall <= self.config.safety.input_stale_s
+        held = self._held()
+        with self._cmd_lock:
+            if held or now - self._base_cmd_wall > pc.hold_s:
                 cmd = Command()
             else:
                 cmd = clamp_command(self._base_cmd, self._sent_cmd, 1.0 / pc.rate_hz, self.config.limits)
@@ -503,11 +571,7 @@ class RosRobot:
                     self._sent_cmd = cmd
                     return
                 self._zeros_left -= 1
-            self._sent_cmd = cmd
-        msg = self._Twist()
-        msg.linear.x, msg.linear.y, msg.angular.z = float(cmd.vx), float(cmd.vy), float(cmd.wz)
-        self._cmd_pub.publish(msg)
-        self.twists_sent += 1
+            self._send_twist_locked(cmd)
 
     # -- status -----------------------------------------------------------------------------------
     def topic_status(self) -> dict[str, TopicStatus]:
@@ -558,9 +622,11 @@ class RosRobot:
         if self._closed:
             return
         try:
-            msg = self._Twist()
-            for _ in range(max(1, self.params.command.zero_repeats)):
-                self._cmd_pub.publish(msg)
+            with self._cmd_lock:
+                msg = self._Twist()
+                for _ in range(max(1, self.params.command.zero_repeats)):
+                    self._cmd_pub.publish(msg)
+                self._sent_cmd = Command()
         except Exception:  # pragma: no cover
             pass
         self._closed = True
