@@ -68,7 +68,8 @@ class ActionModels:
         carried_sight: probability that Search finds a target carried by the known person, or None.
         carried_time: seconds until Search sees what the known person carries (when it does).
         spread_sight: (3,) per action, the share of a target taken off by someone unknown that its
-            views see: the Disappearance spread, N(estimate, ``motion.irrecoverable_sigma2`` I).
+            views see: the Disappearance spread (:class:`TakenTargetBelief`, or a fresh
+            N(estimate, ``motion.irrecoverable_sigma2`` I) without one).
         spread_time: (3,) the expected duration of each action on that spread target (s).
     """
 
