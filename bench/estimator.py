@@ -12,7 +12,10 @@ Cases:
   step miss      predict + update without a detection, one box and one sphere occluder and a
                  160 x 120 depth image (the occlusion-aware branch of eq. 13)
   IG 256         information_gain for 256 candidate poses, no occluders
-  IG 256 + occ   the same with a box and a sphere occluder
+  IG 256 + occ   the same with a box and a sphere occluder (the goal of issue #16: <= 10 ms at
+                 2,000 particles); the belief is broad (variance 0.3 m^2), as after a loss
+  IG 256 + lab   the same poses and occluders plus the lab world's ten obstacles (walls and
+                 furniture, as the view selection passes them), a tracked belief (0.02 m^2)
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from tracker.information import information_gain  # noqa: E402
 from tracker.kinematics import camera_poses, look_at_angles  # noqa: E402
 from tracker.motion import MotionContext  # noqa: E402
 from tracker.particles import ParticleFilter  # noqa: E402
+from hsr_bridge.sim import load_world  # noqa: E402
 from tracker.types import BoxOccluder, CameraIntrinsics, SphereOccluder  # noqa: E402
 
 FRAME_S = 1.0 / 30.0
@@ -68,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     q_now[3:5] = look_at_angles(q_now, target)
     pose = camera_poses(q_now)
     occ = [BoxOccluder(center=(1.2, 0.4, 0.5), size=(0.4, 0.6, 1.0)), SphereOccluder(center=(1.5, -0.4, 0.9), radius=0.25)]
+    lab = tuple(load_world("lab").world_map().obstacles) + tuple(occ)
     depth = np.full((120, 160), 3.0, dtype=np.float32)
     depth[40:80, 60:100] = np.nan
     mctx = MotionContext(
@@ -105,9 +110,12 @@ def main(argv: list[str] | None = None) -> int:
         belief = pf.belief
         rows.append(("IG 256", timed(lambda: information_gain(belief, poses, k, cfg.sensor), budget_s=budget)))
         rows.append(("IG 256 + occ", timed(lambda: information_gain(belief, poses, k, cfg.sensor, occ), budget_s=budget)))
+        pf.reset(target, 0.02)
+        tracked = pf.belief
+        rows.append(("IG 256 + lab", timed(lambda: information_gain(tracked, poses, k, cfg.sensor, lab), budget_s=budget)))
         for name, (t, c) in rows:
             print(f"{n:>10} {name:<14} {t * 1e3:>10.3f} {t / FRAME_S:>9.3f} {c * 1e3:>10.3f} {c / FRAME_S:>9.3f}")
-    print("targets (one core): step at 2,000 < 1 ms; IG 256 at 2,000 < 10 ms")
+    print("targets (one core): step at 2,000 < 1 ms; IG 256 + occ at 2,000 <= 10 ms; step at 100,000 <= 20 ms")
     return 0
 
 

@@ -4,8 +4,9 @@ Prints, for each sensing profile (``realistic`` and ``ideal``, or the one given 
 * frames per second of render + sense (depth + labels, then the profile's sensors: depth noise,
   detector, encoders; no RGB) at 160x120 and 320x240 in the default world (lab), over views
   swept around the room by the head, measured as process CPU time on one core (numpy threads
-  pinned to 1) and as wall time, with the ratio to the issue's goal of 200 frames/s at 160x120;
-  RGB shading separately;
+  pinned to 1) and as wall time, each with its ratio to the goal of issue #16 (1,000 frames/s at
+  160x120, 400 at 320x240), and the render alone (depth + labels) beside it; RGB shading
+  separately;
 * the real-time factor of a headless run (simulated seconds per wall second) of a scenario
   with a scripted, non-planning robot whose head looks at the true target.
 
@@ -37,7 +38,8 @@ from tracker.config import TrackerConfig  # noqa: E402
 from tracker.kinematics import camera_pose, look_at_angles  # noqa: E402
 from tracker.types import Command  # noqa: E402
 
-GOAL_FPS = 200.0
+GOAL_FPS = {(160, 120): 1000.0, (320, 240): 400.0}
+"""Issue #16: render + detect frames/s per resolution."""
 
 
 def views(sim: SimulatedHSR, n: int) -> np.ndarray:
@@ -50,7 +52,7 @@ def views(sim: SimulatedHSR, n: int) -> np.ndarray:
     return q
 
 
-def bench_render(width: int, height: int, frames: int, sensing: str, *, rgb: bool = False) -> tuple[float, float]:
+def bench_render(width: int, height: int, frames: int, sensing: str, *, rgb: bool = False, sense: bool = True) -> tuple[float, float]:
     cfg = TrackerConfig().replace(camera__width=width, camera__height=height)
     sim = SimulatedHSR(load_world("lab"), None, cfg, seed=0, sensing=sensing)
     qs = views(sim, 64)
@@ -60,7 +62,8 @@ def bench_render(width: int, height: int, frames: int, sensing: str, *, rgb: boo
     for i in range(frames):
         pose = poses[i % len(poses)]
         r = sim.camera.render(pose, prims, sim.world.num_ids, colors=sim._colors, rgb=rgb)
-        sim.sensors.measure(r, qs[i % len(qs)])
+        if sense:
+            sim.sensors.measure(r, qs[i % len(qs)])
     cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
     return frames / cpu, frames / wall
 
@@ -90,15 +93,12 @@ def main(argv: list[str] | None = None) -> int:
     print("render + sense, world 'lab', views swept by the head (one core; CPU time and wall time)")
     for _ in range(args.repeat):
         for sensing in profiles:
-            base = None
             for (w, h) in ((160, 120), (320, 240)):
                 cpu_fps, wall_fps = bench_render(w, h, args.frames, sensing)
-                if base is None:
-                    base = cpu_fps
-                    extra = f"ratio to the {GOAL_FPS:.0f} frames/s goal: {cpu_fps / GOAL_FPS:5.2f}"
-                else:
-                    extra = f"{base / cpu_fps:4.2f} x the cost of 160x120 (4 x the pixels)"
-                print(f"  {sensing:9s} {w}x{h}: {cpu_fps:7.0f} frames/s CPU, {wall_fps:7.0f} frames/s wall   {extra}")
+                render_fps, _ = bench_render(w, h, args.frames, sensing, sense=False)
+                goal = GOAL_FPS[(w, h)]
+                print(f"  {sensing:9s} {w}x{h}: {cpu_fps:7.0f} frames/s CPU, {wall_fps:7.0f} frames/s wall   "
+                      f"ratio to the {goal:.0f} frames/s goal: {cpu_fps / goal:5.2f}   (render alone {render_fps:6.0f} frames/s CPU)")
             cpu_fps, wall_fps = bench_render(160, 120, max(100, args.frames // 4), sensing, rgb=True)
             print(f"  {sensing:9s} 160x120 with RGB shading: {cpu_fps:7.0f} frames/s CPU, {wall_fps:7.0f} frames/s wall")
     cfg = TrackerConfig()

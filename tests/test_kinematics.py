@@ -52,3 +52,39 @@ def test_look_at_centres_the_target_in_the_image():
         u, v, z = project(world_to_camera(target[None], camera_poses(q)), intr)
         assert z[0] > 0
         assert abs(u[0] - intr.cx) < 1e-3 and abs(v[0] - intr.cy) < 1e-3
+
+
+def test_look_at_angles_equals_the_fixed_point_iteration_on_camera_poses():
+    """The base's part of the chain is computed once; each step must still be camera_poses'."""
+    rng = np.random.default_rng(3)
+    q = rng.uniform([-3, -3, -3, 0, 0], [3, 3, 3, 0, 0], (40, 5))
+    target = np.array([1.0, -0.5, 0.7])
+    ref = q.copy()
+    c, s = np.cos(ref[:, 2]), np.sin(ref[:, 2])
+    h = HeadChain()
+    dx, dy = target[0] - ref[:, 0], target[1] - ref[:, 1]
+    bx = c * dx + s * dy - h.pan_joint_xyz[0]
+    by = -s * dx + c * dy - h.pan_joint_xyz[1]
+    ref[:, 3] = np.arctan2(by, bx)
+    ref[:, 4] = np.arctan2(target[2] - h.pan_joint_xyz[2] - h.camera_xyz[2], np.hypot(bx, by))
+    for _ in range(8):
+        poses = camera_poses(ref)
+        pc = np.einsum("mji,mj->mi", poses[:, :3, :3], target - poses[:, :3, 3])
+        ref[:, 3] -= np.arctan2(pc[:, 0], pc[:, 2])
+        ref[:, 4] -= np.arctan2(pc[:, 1], np.hypot(pc[:, 0], pc[:, 2]))
+    ref[:, 3] = (ref[:, 3] + np.pi) % (2 * np.pi) - np.pi
+    assert np.array_equal(look_at_angles(q, target), ref[:, 3:5])
+    poses = camera_poses(np.column_stack([q[:, :3], ref[:, 3:5]]))
+    axis = poses[:, :3, 2]
+    to_target = target - poses[:, :3, 3]
+    np.testing.assert_allclose(np.einsum("mi,mi->m", axis, to_target / np.linalg.norm(to_target, axis=1, keepdims=True)), 1.0, atol=1e-9)
+
+
+def test_camera_poses_of_a_batch_match_single_calls_and_a_custom_chain():
+    rng = np.random.default_rng(4)
+    q = rng.uniform(-2, 2, (10, 5))
+    chain = HeadChain(camera_xyz=(0.1, 0.0, 0.3))
+    batch = camera_poses(q, chain)
+    for k in range(10):
+        np.testing.assert_allclose(batch[k], camera_poses(q[k], chain), atol=1e-12)
+    assert not np.allclose(batch, camera_poses(q))  # the chain's constants are not mixed up between chains

@@ -229,3 +229,32 @@ def test_random_update_sequences_never_produce_nan():
         assert np.all(np.isfinite(pf.belief.positions)) and not np.any(np.isnan(pf.belief.log_weights))
         assert w.sum() == pytest.approx(1.0, abs=1e-9)
     assert min(kinds.values()) > 5
+
+
+def test_keep_in_world_equals_the_obstacle_by_obstacle_rule():
+    """The footprint test is batched over the obstacles; the result must be the sequential rule's
+    (a particle lifted onto one obstacle may land inside the next one)."""
+    from tracker.motion import keep_in_world
+    from tracker.types import WorldMap
+
+    cfg = TrackerConfig().motion
+    lift = cfg.surface_clearance
+    obstacles = (BoxOccluder(center=(0.0, 0.0, 0.3), size=(1.0, 1.0, 0.6)),
+                 BoxOccluder(center=(0.0, 0.0, 0.6 + lift + 0.05), size=(0.5, 0.5, 0.2), name="on top"),
+                 BoxOccluder(center=(2.0, 1.0, 1.5), size=(0.2, 2.0, 3.0), name="wall"))
+    world = WorldMap(bounds=(-3.0, 3.0, -2.0, 2.0), obstacles=obstacles)
+    rng = np.random.default_rng(8)
+    x = rng.uniform([-4, -3, 0.0], [4, 3, 1.2], (5000, 3))
+    x[:50, :2] = 0.0
+    ref = x.copy()
+    np.clip(ref[:, 0], -3.0, 3.0, out=ref[:, 0])
+    np.clip(ref[:, 1], -2.0, 2.0, out=ref[:, 1])
+    for box in obstacles:
+        if box.upper[2] + lift > cfg.target_height_range[1]:
+            continue
+        for i in range(ref.shape[0]):
+            if np.all(ref[i] >= box.lower) and np.all(ref[i] <= box.upper):
+                ref[i, 2] = box.upper[2] + lift
+    keep_in_world(x, world, cfg)
+    assert np.array_equal(x, ref)
+    assert np.sum(x[:, 2] == obstacles[1].upper[2] + lift) > 0  # lifted twice: onto the box, then onto the one on top

@@ -233,3 +233,45 @@ def test_occluder_culling_keeps_masks_for_views_away_from_the_occluder():
     assert np.array_equal(got, ref)
     hidden = np.stack([reference_in_fov(pts, p, CFG) for p in poses]) & ~ref
     assert hidden.sum() > 100  # both occluders hide particles from some views
+
+
+def test_culled_batched_visibility_equals_per_pose_calls_in_a_furnished_room():
+    """Many poses (bounding-box culling of frustum and occluders on) against one call per pose
+    (culling off), for a tracked and a broad belief among walls, furniture and spheres."""
+    rng = np.random.default_rng(11)
+    walls = [BoxOccluder(center=(0.0, 3.05, 1.25), size=(8.2, 0.1, 2.5)), BoxOccluder(center=(4.05, 0.0, 1.25), size=(0.1, 6.0, 2.5)),
+             BoxOccluder(center=(1.6, 0.0, 0.36), size=(1.0, 1.6, 0.72)), BoxOccluder(center=(-2.5, 1.2, 0.35), size=(0.8, 0.8, 0.7))]
+    occ = walls + [SphereOccluder(center=(1.0, 0.3, 0.9), radius=0.2), BoxOccluder(center=(1.1, -0.4, 0.6), size=(0.2, 0.3, 1.2))]
+    target = np.array([2.2, 0.1, 0.8])
+    m = 48
+    q = np.column_stack([rng.uniform(-3, 3.5, m), rng.uniform(-2.5, 2.5, m), np.zeros((m, 3))])
+    q[:, 2] = np.arctan2(target[1] - q[:, 1], target[0] - q[:, 0]) + rng.normal(0.0, 0.4, m)
+    q[:, 3:5] = look_at_angles(q, target)
+    poses = camera_poses(q)
+    for spread in (0.05, 0.6):
+        pts = rng.normal(target, spread, (700, 3))
+        got = visible(pts, poses, K, CFG, occ)
+        for k in range(m):
+            assert np.array_equal(got[k], visible(pts, poses[k], K, CFG, occ))
+        seen = got.mean()
+        assert 0.05 < seen < 0.95  # both outcomes occur
+
+
+def test_depth_hidden_points_match_a_per_point_lookup():
+    rng = np.random.default_rng(12)
+    pose = axis_pose((0.0, 0.0, 1.0))
+    pts = rng.uniform([0.2, -2.0, -0.5], [6.0, 2.0, 2.5], (3000, 3))
+    depth = rng.uniform(0.3, 5.0, (120, 160)).astype(np.float32)
+    depth[rng.random((120, 160)) < 0.1] = np.nan
+    for image in (depth, depth[::2, ::2]):  # also at half the intrinsics' resolution
+        got = visible(pts, pose, K, CFG, depth=image)
+        fov = reference_in_fov(pts, pose, CFG)
+        u, v, z = project(world_to_camera(pts, pose), K)
+        h, w = image.shape
+        ref = fov.copy()
+        for i in np.flatnonzero(fov):
+            d = float(image[min(int(v[i] * h / K.height), h - 1), min(int(u[i] * w / K.width), w - 1)])
+            if math.isfinite(d) and d > 0.0 and d < z[i] - CFG.occlusion_margin:
+                ref[i] = False
+        assert np.array_equal(got, ref)
+        assert 0 < (fov & ~got).sum() < fov.sum()  # the depth image hides some of the points in view

@@ -196,3 +196,41 @@ def test_world_meshes_agree_with_the_ray_caster():
     ok = np.isfinite(depth)
     assert ok.sum() > 100
     np.testing.assert_allclose(depth[ok], t_mesh[ok], atol=0.02)
+
+
+def _slab_reference(o, d, lower, upper):
+    """The textbook slab test, one ray at a time."""
+    t_near, t_far = -np.inf, np.inf
+    for a in range(3):
+        if d[a] == 0.0:
+            if not lower[a] <= o[a] <= upper[a]:
+                return np.inf
+            continue
+        t1, t2 = (lower[a] - o[a]) / d[a], (upper[a] - o[a]) / d[a]
+        t_near, t_far = max(t_near, min(t1, t2)), min(t_far, max(t1, t2))
+    return t_near if t_near <= t_far and t_near > 1e-6 else np.inf
+
+
+def test_ray_box_in_place_equals_a_per_ray_slab_test():
+    rng = np.random.default_rng(2)
+    lower, upper = np.array([0.5, -0.4, 0.0]), np.array([1.5, 0.6, 0.9])
+    for o in (np.array([-1.0, 0.1, 0.5]), np.array([1.0, 0.1, 0.5]), np.array([0.7, -2.0, 1.3])):
+        d = rng.normal(size=(3, 40, 30))
+        d[0, :5] = 0.0  # rays parallel to a slab
+        d[2, 5:10] = 0.0
+        got = ray_box(o, d[0], d[1], d[2], lower, upper)
+        ref = np.array([[_slab_reference(o, d[:, i, j], lower, upper) for j in range(30)] for i in range(40)])
+        np.testing.assert_allclose(got, ref, rtol=1e-12)
+        assert np.isfinite(got).any() or np.all(np.isinf(ref))
+    assert float(ray_box(np.zeros(3), np.float64(1.0), np.float64(0.0), np.float64(0.0), lower - [0, 0, 0.1], upper)) == 0.5
+
+
+def test_ray_directions_are_the_pixel_rays_rotated_into_map():
+    cam = DepthCamera(INTR)
+    pose = np.eye(4)
+    pose[:3, :3] = np.linalg.qr(np.random.default_rng(3).normal(size=(3, 3)))[0]
+    dx, dy, dz = cam.ray_directions(pose)
+    u, v = 17, 93
+    ray = np.array([(u + 0.5 - INTR.cx) / INTR.fx, (v + 0.5 - INTR.cy) / INTR.fy, 1.0])
+    np.testing.assert_allclose([dx[v, u], dy[v, u], dz[v, u]], pose[:3, :3] @ ray, rtol=1e-13)
+    assert dx.flags.c_contiguous and dx.shape == (INTR.height, INTR.width)

@@ -8,6 +8,8 @@ vectorised over a batch of configurations, so candidate views are scored in one 
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .config import HeadChain
@@ -54,6 +56,48 @@ def _rot_y(a: np.ndarray) -> np.ndarray:
     return out
 
 
+@functools.lru_cache(maxsize=32)
+def _chain(head: HeadChain) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The head chain's constants, computed once per chain: the optical frame's fixed rotation
+    (rpy_matrix of camera_rpy) and the three joint offsets, read-only."""
+    out = (rpy_matrix(*head.camera_rpy), np.asarray(head.pan_joint_xyz, dtype=np.float64),
+           np.asarray(head.tilt_joint_xyz, dtype=np.float64), np.asarray(head.camera_xyz, dtype=np.float64))
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
+_DEFAULT_HEAD = HeadChain()
+
+
+def _base_part(q: np.ndarray, pan_xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """R_map_base (M, 3, 3) and the pan joint's position (M, 3) for configurations q (M, 5)."""
+    r_base = _rot_z(q[:, 2])
+    p_base = np.zeros((q.shape[0], 3))
+    p_base[:, 0] = q[:, 0]
+    p_base[:, 1] = q[:, 1]
+    return r_base, p_base + r_base @ pan_xyz
+
+
+def _head_part(out: np.ndarray, r_base: np.ndarray, p_pan: np.ndarray, pan: np.ndarray, tilt: np.ndarray,
+               chain: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+    """T_map_camera into ``out`` (M, 4, 4) from the base part and the head angles."""
+    r_cam_fixed, _, tilt_xyz, camera_xyz = chain
+    r_pan = r_base @ _rot_z(pan)
+    r_tilt = r_pan @ _rot_y(-tilt)
+    out[:, :3, :3] = r_tilt @ r_cam_fixed
+    p_tilt = p_pan + r_pan @ tilt_xyz
+    out[:, :3, 3] = p_tilt + r_tilt @ camera_xyz
+    return out
+
+
+def _new_poses(m: int) -> np.ndarray:
+    out = np.empty((m, 4, 4))
+    out[:, 3, :3] = 0.0
+    out[:, 3, 3] = 1.0
+    return out
+
+
 def camera_poses(q: np.ndarray, head: HeadChain | None = None) -> np.ndarray:
     """T_map_camera for a batch of configurations.
 
@@ -64,23 +108,12 @@ def camera_poses(q: np.ndarray, head: HeadChain | None = None) -> np.ndarray:
     Returns:
         (M, 4, 4) homogeneous transforms (or (4, 4) for a single q) from the optical frame to ``map``.
     """
-    head = head or HeadChain()
+    chain = _chain(head or _DEFAULT_HEAD)
     q = np.asarray(q, dtype=np.float64)
     single = q.ndim == 1
     q = np.atleast_2d(q)
-    x, y, th, pan, tilt = (q[:, i] for i in range(5))
-    r_base = _rot_z(th)
-    r_pan = r_base @ _rot_z(pan)
-    r_tilt = r_pan @ _rot_y(-tilt)
-    r_cam = r_tilt @ rpy_matrix(*head.camera_rpy)
-    p_base = np.stack([x, y, np.zeros_like(x)], axis=-1)
-    p_pan = p_base + r_base @ np.asarray(head.pan_joint_xyz)
-    p_tilt = p_pan + r_pan @ np.asarray(head.tilt_joint_xyz)
-    p_cam = p_tilt + r_tilt @ np.asarray(head.camera_xyz)
-    out = np.zeros((q.shape[0], 4, 4))
-    out[:, :3, :3] = r_cam
-    out[:, :3, 3] = p_cam
-    out[:, 3, 3] = 1.0
+    r_base, p_pan = _base_part(q, chain[1])
+    out = _head_part(_new_poses(q.shape[0]), r_base, p_pan, q[:, 3], q[:, 4], chain)
     return out[0] if single else out
 
 
@@ -125,7 +158,8 @@ def look_at_angles(q: np.ndarray, target: np.ndarray, head: HeadChain | None = N
     """Head (pan, tilt) that put ``target`` on the optical axis for the base poses in ``q``.
 
     Starts from the geometric angles at the pan joint and corrects for the camera's offset
-    with a few fixed-point iterations on the projected angular error.
+    with a few fixed-point iterations on the projected angular error; the base's part of the
+    chain is computed once, each iteration redoes only the head's.
 
     Args:
         q: (M, 5) or (5,) configurations; only (x, y, theta) are used.
@@ -134,7 +168,8 @@ def look_at_angles(q: np.ndarray, target: np.ndarray, head: HeadChain | None = N
     Returns:
         (M, 2) or (2,) array of (pan, tilt), not clamped to joint limits.
     """
-    head = head or HeadChain()
+    head = head or _DEFAULT_HEAD
+    chain = _chain(head)
     q = np.asarray(q, dtype=np.float64)
     single = q.ndim == 1
     q = np.atleast_2d(q).copy()
@@ -145,14 +180,18 @@ def look_at_angles(q: np.ndarray, target: np.ndarray, head: HeadChain | None = N
     bx = c * dx + s * dy - head.pan_joint_xyz[0]
     by = -s * dx + c * dy - head.pan_joint_xyz[1]
     dz = target[:, 2] - head.pan_joint_xyz[2] - head.camera_xyz[2]
-    q[:, 3] = np.arctan2(by, bx)
-    q[:, 4] = np.arctan2(dz, np.hypot(bx, by))
+    pan = q[:, 3]
+    tilt = q[:, 4]
+    pan[:] = np.arctan2(by, bx)
+    tilt[:] = np.arctan2(dz, np.hypot(bx, by))
+    r_base, p_pan = _base_part(q, chain[1])
+    poses = _new_poses(q.shape[0])
     for _ in range(iterations):
-        poses = camera_poses(q, head)
+        _head_part(poses, r_base, p_pan, pan, tilt, chain)
         rel = target - poses[:, :3, 3]
         pc = np.einsum("mji,mj->mi", poses[:, :3, :3], rel)
-        q[:, 3] -= np.arctan2(pc[:, 0], pc[:, 2])
-        q[:, 4] -= np.arctan2(pc[:, 1], np.hypot(pc[:, 0], pc[:, 2]))
-    q[:, 3] = wrap_angle(q[:, 3])
+        pan -= np.arctan2(pc[:, 0], pc[:, 2])
+        tilt -= np.arctan2(pc[:, 1], np.hypot(pc[:, 0], pc[:, 2]))
+    q[:, 3] = wrap_angle(pan)
     out = q[:, 3:5]
     return out[0] if single else out

@@ -118,19 +118,30 @@ def keep_in_world(positions: np.ndarray, world: WorldMap, cfg: MotionConfig) -> 
 
     Particles outside the world's bounds go back on its edge; those inside a static obstacle whose
     top is below ``target_height_range[1]`` go on its top surface, ``surface_clearance`` above it
-    (walls and tall cabinets are left alone: nothing rests inside or on them).
+    (walls and tall cabinets are left alone: nothing rests inside or on them). The obstacles are
+    taken in order (a particle lifted onto one may land inside the next); the footprint test,
+    which the lift does not change, runs for all of them at once, the height test only for the
+    particles inside a footprint.
     """
     x0, x1, y0, y1 = world.bounds
     np.clip(positions[:, 0], x0, x1, out=positions[:, 0])
     np.clip(positions[:, 1], y0, y1, out=positions[:, 1])
     z_max = cfg.target_height_range[1]
     lift = cfg.surface_clearance
-    for box in world.obstacles:
-        lo, hi = box.lower, box.upper
-        if hi[2] + lift > z_max:
-            continue
-        inside = np.all((positions >= lo) & (positions <= hi), axis=1)
-        positions[inside, 2] = hi[2] + lift
+    boxes = [box for box in world.obstacles if not box.upper[2] + lift > z_max]
+    if not boxes:
+        return
+    lo = np.array([box.lower for box in boxes])  # (B, 3)
+    hi = np.array([box.upper for box in boxes])
+    x = positions[:, 0]
+    y = positions[:, 1]
+    in_xy = (x >= lo[:, 0:1]) & (x <= hi[:, 0:1])  # (B, N)
+    in_xy &= y >= lo[:, 1:2]
+    in_xy &= y <= hi[:, 1:2]
+    for b in np.flatnonzero(in_xy.any(axis=1)):
+        idx = np.flatnonzero(in_xy[b])
+        z = positions[idx, 2]
+        positions[idx[(z >= lo[b, 2]) & (z <= hi[b, 2])], 2] = hi[b, 2] + lift
 
 
 def check_context_belief(context_belief: np.ndarray) -> np.ndarray:

@@ -10,14 +10,17 @@ hidden) is S1(q).
 All functions are vectorised over N points and M camera poses; the frustum test is one matrix
 product against the six bounding planes of each frustum, expressed in the ``map`` frame, and the
 occluder tests run in cache-sized blocks, skipping poses an occluder cannot matter to; a box is
-tested as the intersection of at most nine half-spaces (its shadow seen from the camera), also
-one matrix product per block.
+tested as the intersection of at most nine half-spaces (its shadow seen from the camera): the
+faces turned towards the camera as one comparison per point, the silhouette planes as one matrix
+product per block. For many poses, a pose whose frustum holds the points' bounding box (or misses
+it) and an occluder whose shadow misses it are decided without a per-pair test; the decision
+keeps a margin far above rounding, so the result is the same as the per-pair test's.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
@@ -84,13 +87,54 @@ _BLOCK_ELEMENTS = 1 << 14
 per-pair temporaries then stay in the CPU cache, several times faster than one pass over all M x N."""
 
 
-def _frustum_mask(points: np.ndarray, poses: np.ndarray, intrinsics: CameraIntrinsics, cfg: SensorConfig) -> np.ndarray:
+def _homogeneous(points: np.ndarray) -> np.ndarray:
+    """(4, N) contiguous homogeneous points (rows x, y, z, 1), the right operand of every plane test."""
+    ph = np.empty((4, points.shape[0]))
+    ph[:3] = points.T
+    ph[3] = 1.0
+    return ph
+
+
+def _cloud_box(ph: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(lower, upper) corners of the bounding box of the points ``ph`` (4, N) (contiguous rows
+    reduce fast), or None when there are none or one is not finite."""
+    if ph.shape[1] == 0:
+        return None
+    lo, hi = ph[:3].min(axis=1), ph[:3].max(axis=1)
+    return (lo, hi) if np.isfinite(lo.sum() + hi.sum()) else None
+
+
+def _box_sides(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For planes (M, P, 4) and the box [lo, hi]: (M, P) bool "every point of the box is on the
+    positive side" and "every point is on the negative side", both by a margin.
+
+    A plane's value over the box ranges between sum_i min(n_i lo_i, n_i hi_i) + b and the same
+    with max. Exact for the per-point tests: the margin, a 1e-9 share of the value's scale, is
+    orders of magnitude above the rounding of either computation.
+    """
+    normals = planes[..., :3]
+    b = planes[..., 3]
+    at_lo, at_hi = normals * lo, normals * hi
+    top = np.maximum(at_lo, at_hi).sum(axis=-1) + b
+    bottom = np.minimum(at_lo, at_hi).sum(axis=-1) + b
+    margin = np.abs(at_lo).sum(axis=-1)
+    margin += np.abs(at_hi).sum(axis=-1)
+    margin += np.abs(b)
+    margin *= _CULL_MARGIN
+    return bottom > margin, top < -margin
+
+
+def _frustum_mask(points: np.ndarray, poses: np.ndarray, intrinsics: CameraIntrinsics, cfg: SensorConfig,
+                  ph: np.ndarray | None = None, cloud: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(M, N) bool: inside the image rectangle and d_min <= z <= d_max.
 
     With camera axes r_x, r_y, r_z (columns of R) and centre c, the optical coordinates of p are
     x = r_x.(p - c) etc.; for z > 0, 0 <= u < W is fx x + cx z >= 0 and (W - cx) z - fx x > 0, and
     likewise for v. Each condition is a plane n.p - n.c - offset (>= or >) 0, so the six planes of
-    a block of poses are evaluated with one (6 M_b, 4) x (4, N) product on homogeneous points.
+    a block of poses are evaluated with one (6 M_b, 4) x (4, N) product on homogeneous points
+    ``ph`` (built here when not given). With the points' bounding box ``cloud``, a pose whose
+    frustum holds the whole box is all True and one with the box wholly outside a plane all False,
+    without a product (:func:`_box_sides`).
     """
     m, n = poses.shape[0], points.shape[0]
     r = poses[:, :3, :3]
@@ -98,29 +142,46 @@ def _frustum_mask(points: np.ndarray, poses: np.ndarray, intrinsics: CameraIntri
     rx, ry, rz = r[:, :, 0], r[:, :, 1], r[:, :, 2]
     k = intrinsics
     planes = np.empty((m, 6, 4))
-    planes[:, :, :3] = np.stack(
-        [
-            k.fx * rx + k.cx * rz,  # u >= 0
-            (k.width - k.cx) * rz - k.fx * rx,  # u < W
-            k.fy * ry + k.cy * rz,  # v >= 0
-            (k.height - k.cy) * rz - k.fy * ry,  # v < H
-            rz,  # z >= d_min
-            -rz,  # z <= d_max
-        ],
-        axis=1,
-    )
-    planes[:, :, 3] = -np.einsum("mki,mi->mk", planes[:, :, :3], c)
+    normals = planes[:, :, :3]
+    np.multiply(k.fx, rx, out=normals[:, 0])
+    normals[:, 0] += k.cx * rz  # u >= 0
+    np.multiply(k.width - k.cx, rz, out=normals[:, 1])
+    normals[:, 1] -= k.fx * rx  # u < W
+    np.multiply(k.fy, ry, out=normals[:, 2])
+    normals[:, 2] += k.cy * rz  # v >= 0
+    np.multiply(k.height - k.cy, rz, out=normals[:, 3])
+    normals[:, 3] -= k.fy * ry  # v < H
+    normals[:, 4] = rz  # z >= d_min
+    np.negative(rz, out=normals[:, 5])  # z <= d_max
+    planes[:, :, 3] = -np.einsum("mki,mi->mk", normals, c)
     planes[:, 4, 3] -= cfg.d_min
     planes[:, 5, 3] += cfg.d_max
-    ph = np.empty((4, n))
-    ph[:3] = points.T
-    ph[3] = 1.0
+    if cloud is not None:
+        inner, outer = _box_sides(planes, *cloud)
+        all_in, all_out = inner.all(axis=1), outer.any(axis=1)
+        rest = np.flatnonzero(~all_in & ~all_out)
+        if rest.size < m:
+            mask = np.empty((m, n), dtype=bool)
+            mask[all_in] = True
+            mask[all_out] = False
+            if rest.size:
+                mask[rest] = _frustum_mask_planes(planes[rest], points, ph)
+            return mask
+    return _frustum_mask_planes(planes, points, ph)
+
+
+def _frustum_mask_planes(planes: np.ndarray, points: np.ndarray, ph: np.ndarray | None) -> np.ndarray:
+    """(M, N) bool: the six frustum planes (M, 6, 4) of :func:`_frustum_mask` against the points."""
+    m, n = planes.shape[0], points.shape[0]
+    if ph is None:
+        ph = _homogeneous(points)
     mask = np.empty((m, n), dtype=bool)
     rows = max(1, _BLOCK_ELEMENTS // max(n, 1))
+    flat = planes.reshape(-1, 4)
     for s0 in range(0, m, rows):
         s1 = min(m, s0 + rows)
         # einsum, not matmul: BLAS threads on these thin products stall badly on a busy machine.
-        v = np.einsum("ij,jk->ik", planes[s0:s1].reshape(-1, 4), ph).reshape(s1 - s0, 6, n)
+        v = np.einsum("ij,jk->ik", flat[6 * s0:6 * s1], ph).reshape(s1 - s0, 6, n)
         block = mask[s0:s1]
         np.greater_equal(v[:, 0], 0.0, out=block)
         block &= v[:, 1] > 0.0
@@ -203,13 +264,29 @@ def _block_hits(occ: Occluder, pts: Sequence[np.ndarray], o: np.ndarray) -> np.n
         np.maximum(t_enter, 0.0, out=t_enter)
         np.minimum(t_exit, 1.0, out=t_exit)
         return t_enter < t_exit
+    # Sphere: closest approach of the segment, t* = clip(f.d / d.d, 0, 1), in place (the
+    # temporaries are the block's size, each written once).
     c = np.asarray(occ.center, dtype=o.dtype)
     f = [c[j] - o[:, j : j + 1] for j in range(3)]
-    dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-    fd = f[0] * d[0] + f[1] * d[1] + f[2] * d[2]
+    dd = np.multiply(d[0], d[0])
+    tmp = np.multiply(d[1], d[1])
+    dd += tmp
+    dd += np.multiply(d[2], d[2], out=tmp)
+    fd = np.multiply(f[0], d[0])
+    fd += np.multiply(f[1], d[1], out=tmp)
+    fd += np.multiply(f[2], d[2], out=tmp)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.clip(np.where(dd > 0.0, fd / dd, 0.0), 0.0, 1.0)
-    dist2 = (f[0] - t * d[0]) ** 2 + (f[1] - t * d[1]) ** 2 + (f[2] - t * d[2]) ** 2
+        t = np.divide(fd, dd, out=fd)
+    t[~(dd > 0.0)] = 0.0
+    np.clip(t, 0.0, 1.0, out=t)
+    dist2 = dd  # reused: (f_j - t d_j)^2 summed over j
+    for j in range(3):
+        e = np.multiply(t, d[j], out=tmp)
+        np.subtract(f[j], e, out=e)
+        if j == 0:
+            np.multiply(e, e, out=dist2)
+        else:
+            dist2 += np.multiply(e, e, out=e)
     return dist2 < o.dtype.type(float(occ.radius) ** 2)
 
 
@@ -217,19 +294,36 @@ _PLANE_EPS = 1e-9
 """An origin this close (m) to a box's face plane sees that face edge-on: the box falls back to the
 slab test for it."""
 
+_SPHERE_CULL_MIN_POSES = 4
+"""Spheres are culled by their bounding box's shadow from this many poses on; for fewer, working
+out the culling costs more than the test it saves (2,000 points)."""
 
-def _box_edges(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The 12 edges of a box: end points (12, 3) x 2 and the indices of their two adjacent faces
-    in the order +x +y +z -x -y -z."""
+_CULL_MIN_POSES = 4
+"""The frustum test culls poses by the points' bounding box from this many poses on (the view
+selection's candidates); for the frame's one pose the plain test is as fast."""
+
+_CULL_MARGIN = 1e-9
+"""Relative margin of the plane culling: a plane must leave the points' bounding box by this share
+of its value's scale, orders of magnitude above the rounding of the per-pair test."""
+
+_SPHERE_CULL_PAD = 1e-2
+"""A sphere is culled with its bounding box grown by this much (m) plus 1e-4 of the coordinates'
+size: far more than the float32 closest-approach test's error (about 1e-6 m at room scale)."""
+
+
+def _edge_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The 12 edges of a box as which corner their end points take (True: upper, per axis) and the
+    indices of their two adjacent faces in the order +x +y +z -x -y -z; the edge of axis c runs
+    from lower[c] to upper[c]."""
     e1, e2, fa, fb = [], [], [], []
     for c in range(3):
         a, b = [j for j in range(3) if j != c]
-        for ia, va in ((a, hi[a]), (a + 3, lo[a])):
-            for ib, vb in ((b, hi[b]), (b + 3, lo[b])):
-                p = np.empty(3)
-                p[a], p[b], p[c] = va, vb, lo[c]
-                q = p.copy()
-                q[c] = hi[c]
+        for ia, ua in ((a, True), (a + 3, False)):
+            for ib, ub in ((b, True), (b + 3, False)):
+                p = [False, False, False]
+                p[a], p[b] = ua, ub
+                q = list(p)
+                q[c] = True
                 e1.append(p)
                 e2.append(q)
                 fa.append(ia)
@@ -237,22 +331,43 @@ def _box_edges(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return np.array(e1), np.array(e2), np.array(fa), np.array(fb)
 
 
-def _box_shadow_planes(box: BoxOccluder, origins: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Half-spaces whose intersection is the set of points a box hides from each origin.
+_EDGE_UPPER_1, _EDGE_UPPER_2, _EDGE_FACE_A, _EDGE_FACE_B = _edge_tables()
+
+
+def _box_edges(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The 12 edges of a box: end points (12, 3) x 2 and the indices of their two adjacent faces
+    in the order +x +y +z -x -y -z."""
+    return np.where(_EDGE_UPPER_1, hi, lo), np.where(_EDGE_UPPER_2, hi, lo), _EDGE_FACE_A, _EDGE_FACE_B
+
+
+class _Shadow(NamedTuple):
+    """The shadow half-spaces of a box for M origins (see :func:`_box_shadow_planes`)."""
+
+    planes: np.ndarray
+    """(M, 9, 4): slots 0-2 the faces turned towards the origin, 3-8 the silhouette planes."""
+    inside: np.ndarray
+    """(M,) the origin is inside the box (it hides everything)."""
+    degenerate: np.ndarray
+    """(M,) the origin lies on a face plane (the slab test decides)."""
+    face_code: np.ndarray
+    """(M,) int: per axis 0 (neither face turned towards o), 1 (the upper one) or 2 (the lower one),
+    as sum code_a 3^a: the per-point face test that applies."""
+    silhouettes: np.ndarray
+    """(M,) int: how many of slots 3-8 hold a silhouette plane (the rest are always positive)."""
+
+
+def _box_shadow_planes(lo: np.ndarray, hi: np.ndarray, origins: np.ndarray) -> _Shadow:
+    """Half-spaces whose intersection is the set of points a box [lo, hi] hides from each origin.
 
     Seen from an origin o outside the box, the segment o -> p crosses the box exactly when p lies
     strictly inside the cone from o over the box (bounded by the planes through o and the
     silhouette edges: edges between a face turned towards o and one turned away) and strictly
     beyond every face turned towards o (the segment has then entered the box). That is at most
-    3 + 6 planes per origin, evaluated for all points by one matrix product; unused slots hold
-    the always-positive plane (0, 0, 0, 1).
-
-    Returns:
-        planes (M, 9, 4): rows (n, b) with "hidden" meaning n.p + b > 0 for all nine;
-        inside (M,): the origin is inside the box (it hides everything);
-        degenerate (M,): the origin lies on a face plane (use the slab test).
+    3 + 6 planes per origin; unused slots hold the always-positive plane (0, 0, 0, 1). A face
+    plane is a comparison of one coordinate (p_a < hi_a, or p_a > lo_a), made per point
+    (:func:`_face_masks`); the silhouette planes are evaluated for all pairs by one matrix product.
     """
-    lo, hi = box.lower.astype(np.float64), box.upper.astype(np.float64)
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
     o = origins
     m = o.shape[0]
     planes = np.zeros((m, 9, 4))
@@ -267,6 +382,7 @@ def _box_shadow_planes(box: BoxOccluder, origins: np.ndarray) -> tuple[np.ndarra
         planes[above[:, a], a, 3] = hi[a]
         planes[below[:, a], a, a] = 1.0
         planes[below[:, a], a, 3] = -lo[a]
+    face_code = (above + 2 * below) @ np.array([1, 3, 9])
     e1, e2, fa, fb = _box_edges(lo, hi)
     toward = np.concatenate([above, below], axis=1)  # (M, 6): faces +x +y +z -x -y -z
     sil = toward[:, fa] ^ toward[:, fb]  # (M, 12): exactly one adjacent face turned towards o
@@ -282,11 +398,43 @@ def _box_shadow_planes(box: BoxOccluder, origins: np.ndarray) -> tuple[np.ndarra
     )
     to_centre = 0.5 * (lo + hi) - o  # orient each plane so that the box is on its positive side
     n *= np.where(np.einsum("mei,mi->me", n, to_centre) < 0.0, -1.0, 1.0)[..., None]
+    count = np.cumsum(sil, axis=1)
     rows, edges = np.nonzero(sil)
-    slots = 3 + (np.cumsum(sil, axis=1) - 1)[rows, edges]  # a box has at most 6 silhouette edges
+    slots = 3 + (count - 1)[rows, edges]  # a box has at most 6 silhouette edges
     planes[rows, slots, :3] = n[rows, edges]
     planes[rows, slots, 3] = -np.einsum("ki,ki->k", n[rows, edges], o[rows])
-    return planes, inside, degenerate
+    return _Shadow(planes, inside, degenerate, face_code, count[:, -1])
+
+
+def _separated(shadow: _Shadow, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(M,) bool: some shadow plane leaves the whole box [lo, hi] (the points' bounding box) on its
+    outer side, by a margin (:func:`_box_sides`), so the occluder hides none of the points from
+    that origin."""
+    outside = _box_sides(shadow.planes, lo, hi)[1].any(axis=1)
+    return outside & ~shadow.inside & ~shadow.degenerate
+
+
+def _face_masks(p: np.ndarray, lo: np.ndarray, hi: np.ndarray, codes: np.ndarray, finite: np.ndarray) -> np.ndarray:
+    """(27, N) bool, the rows of ``codes`` filled: p_a < hi_a for each axis whose upper face is
+    turned towards the origin (code_a 1), p_a > lo_a where the lower one is (code_a 2), and a
+    finite point. That is the face planes' test: n.p + b = hi_a - p_a (or p_a - lo_a) exactly,
+    the other terms being zeros, so it is > 0 exactly when the comparison holds."""
+    n = p.shape[0]
+    out = np.empty((27, n), dtype=bool)
+    below_hi = p < hi  # (N, 3)
+    above_lo = p > lo
+    for code in np.unique(codes):
+        row = out[code]
+        row[:] = finite
+        c = int(code)
+        for a in range(3):
+            side = c % 3
+            c //= 3
+            if side == 1:
+                row &= below_hi[:, a]
+            elif side == 2:
+                row &= above_lo[:, a]
+    return out
 
 
 def _plane_hits(planes: np.ndarray, ph: np.ndarray) -> np.ndarray:
@@ -300,14 +448,31 @@ def _plane_hits(planes: np.ndarray, ph: np.ndarray) -> np.ndarray:
     return hit
 
 
-def _hidden(p: np.ndarray, origins: np.ndarray, occluders: Sequence[Occluder], candidates: np.ndarray | None, relevant: Sequence[np.ndarray] | None) -> np.ndarray:
+def _box_hits(shadow: _Shadow, faces: np.ndarray, rows: np.ndarray | slice, ph: np.ndarray) -> np.ndarray:
+    """(K, N) bool for the origins ``rows`` outside the box: beyond its faces (per point, ``faces``
+    of :func:`_face_masks`) and inside the silhouette cone (per pair, only the filled slots)."""
+    codes = shadow.face_code[rows]
+    k = int(shadow.silhouettes[rows].max())
+    hit = _plane_hits(shadow.planes[rows, 3 : 3 + k], ph) if k else np.ones((codes.shape[0], ph.shape[1]), dtype=bool)
+    if codes.shape[0] and np.all(codes == codes[0]):
+        hit &= faces[codes[0]]
+    else:
+        hit &= faces[codes]
+    return hit
+
+
+def _hidden(p: np.ndarray, origins: np.ndarray, occluders: Sequence[Occluder], candidates: np.ndarray | None,
+            relevant: Sequence[np.ndarray] | None, ph: np.ndarray | None = None,
+            cloud: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(M, N) bool: the segment origin_m -> p_n crosses an occluder.
 
     Blockwise over the origins. Boxes: the shadow half-spaces of :func:`_box_shadow_planes`
     (float64), with the slab test for an origin on a face plane; spheres: closest approach of the
-    segment in float32 (errors around 1e-6 m at room scale). Only blocks holding a candidate pair
-    (``candidates``, e.g. the FOV mask) and, per occluder, only the origins where it is
-    ``relevant`` are tested; other pairs are reported not hidden.
+    segment in float32 (errors around 1e-6 m at room scale). Only the pairs of origins holding a
+    candidate pair (``candidates``, e.g. the FOV mask) are tested, per occluder only the origins
+    where it is ``relevant`` and where no shadow plane of its bounding box leaves all the points
+    outside (:func:`_separated`: a wall behind the particles, furniture off to the side); other
+    pairs are reported not hidden.
     """
     m, n = origins.shape[0], p.shape[0]
     hit = np.zeros((m, n), dtype=bool)
@@ -316,39 +481,58 @@ def _hidden(p: np.ndarray, origins: np.ndarray, occluders: Sequence[Occluder], c
     for occ in occluders:
         if not isinstance(occ, (BoxOccluder, SphereOccluder)):
             raise InvalidInputError(f"occluders: unsupported occluder type {type(occ).__name__}")
-    pts64 = [np.ascontiguousarray(p[:, j]) for j in range(3)]
-    pts32 = [a.astype(np.float32) for a in pts64]
-    ph = np.empty((4, n))
-    ph[:3] = p.T
-    ph[3] = 1.0
-    # Boxes: shadow planes per origin; "slab" marks origins on a face plane (slab test instead).
-    shadow = {}
+    if ph is None:
+        ph = _homogeneous(p)
+    if cloud is None:
+        cloud = _cloud_box(ph)
+    finite = np.ones(n, dtype=bool) if cloud is not None else np.isfinite(p).all(axis=1)
+    p_lo, p_hi = cloud if cloud is not None else (None, None)
+    wanted = np.ones(m, dtype=bool) if candidates is None else candidates.any(axis=1)
+    tests = []
     for i, occ in enumerate(occluders):
+        rel = wanted if relevant is None else wanted & relevant[i]
+        if not rel.any():
+            continue
         if isinstance(occ, BoxOccluder):
-            planes, inside, degenerate = _box_shadow_planes(occ, origins)
-            shadow[i] = (planes, inside, degenerate)
+            shadow = _box_shadow_planes(occ.lower, occ.upper, origins)
+        elif m >= _SPHERE_CULL_MIN_POSES:  # culled with its (padded) bounding box, tested exactly
+            lo, hi = _bounds(occ)
+            pad = _SPHERE_CULL_PAD + 1e-4 * float(np.abs(hi).max())
+            shadow = _box_shadow_planes(lo - pad, hi + pad, origins)
+        else:
+            shadow = None
+        if p_lo is not None and shadow is not None:
+            rel = rel & ~_separated(shadow, p_lo, p_hi)
+            if not rel.any():
+                continue
+        tests.append((occ, shadow, rel))
+    if not tests:
+        return hit
+    pts64 = [np.ascontiguousarray(p[:, j]) for j in range(3)]
+    pts32 = [a.astype(np.float32) for a in pts64] if any(isinstance(t[0], SphereOccluder) for t in tests) else None
+    faces = {}
     rows = max(1, _BLOCK_ELEMENTS // n)
     for s in range(0, m, rows):
         e = min(m, s + rows)
-        if candidates is not None and not candidates[s:e].any():
-            continue
         block = hit[s:e]
-        for i, occ in enumerate(occluders):
-            idx = np.arange(s, e) if relevant is None else s + np.nonzero(relevant[i][s:e])[0]
+        for i, (occ, shadow, rel) in enumerate(tests):
+            idx = s + np.flatnonzero(rel[s:e])
             if not idx.size:
                 continue
-            if i in shadow:
-                planes, inside, slab = shadow[i]
-                plain = idx[~inside[idx] & ~slab[idx]]
-                if plain.size == e - s:
-                    block |= _plane_hits(planes[s:e], ph)
-                elif plain.size:
-                    block[plain - s] |= _plane_hits(planes[plain], ph)
-                block[idx[inside[idx]] - s] = True
-                idx = idx[slab[idx]]
+            if isinstance(occ, BoxOccluder):
+                plain = idx[~shadow.inside[idx] & ~shadow.degenerate[idx]]
+                if plain.size:
+                    if i not in faces:
+                        faces[i] = _face_masks(p, occ.lower, occ.upper, shadow.face_code[rel & ~shadow.inside], finite)
+                    if plain.size == e - s:
+                        block |= _box_hits(shadow, faces[i], slice(s, e), ph)
+                    else:
+                        block[plain - s] |= _box_hits(shadow, faces[i], plain, ph)
+                block[idx[shadow.inside[idx]] - s] = True
+                idx = idx[shadow.degenerate[idx]]
                 if not idx.size:
                     continue
-            pts = pts64 if i in shadow else pts32  # the box fallback needs float64 on a face plane
+            pts = pts64 if isinstance(occ, BoxOccluder) else pts32  # the box fallback needs float64 on a face plane
             if idx.size == e - s:
                 block |= _block_hits(occ, pts, origins[s:e])
             else:
@@ -390,24 +574,44 @@ def _check_depth(depth: np.ndarray) -> np.ndarray:
     return d
 
 
-def _depth_hidden(points: np.ndarray, pose: np.ndarray, candidates: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, cfg: SensorConfig) -> np.ndarray:
-    """(K,) bool for the points ``candidates`` (indices): the depth at their pixel is nearer by > margin.
+def _depth_hidden(points: np.ndarray, pose: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics,
+                  cfg: SensorConfig) -> np.ndarray:
+    """(N,) bool: the depth at the point's pixel is nearer by > margin; meaningful for the points
+    in the frustum only (the caller masks the rest; their pixel is clipped into the image).
 
+    Computed for every point rather than gathered for the candidates: the product row for a point
+    is the same either way, and a gather of the points costs more than the rows it would save.
     A depth image of another size than the intrinsics is indexed at the proportionally scaled pixel.
     NaN, inf or non-positive depth means no information (not hidden).
     """
     r = pose[:3, :3]
     c = pose[:3, 3]
-    pc = (points[candidates] - c) @ r  # optical coordinates, (K, 3)
+    pc = (points - c) @ r  # optical coordinates, (N, 3)
     z = pc[:, 2]
-    u = intrinsics.fx * pc[:, 0] / z + intrinsics.cx
-    v = intrinsics.fy * pc[:, 1] / z + intrinsics.cy
     h, w = depth.shape
-    col = np.clip((u * (w / intrinsics.width)).astype(np.int64), 0, w - 1)
-    row = np.clip((v * (h / intrinsics.height)).astype(np.int64), 0, h - 1)
-    measured = depth[row, col].astype(np.float64)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = intrinsics.fx * pc[:, 0] / z + intrinsics.cx
+        v = intrinsics.fy * pc[:, 1] / z + intrinsics.cy
+        col = np.clip((u * (w / intrinsics.width)).astype(np.int64), 0, w - 1)
+        row = np.clip((v * (h / intrinsics.height)).astype(np.int64), 0, h - 1)
+        measured = depth[row, col].astype(np.float64)
         return np.isfinite(measured) & (measured > 0.0) & (measured < z - cfg.occlusion_margin)
+
+
+def _visible(p: np.ndarray, t: np.ndarray, intrinsics: CameraIntrinsics, cfg: SensorConfig,
+             occluders: tuple[Occluder, ...], depth: np.ndarray | None) -> np.ndarray:
+    """:func:`visible` on checked arrays: points (N, 3), poses (M, 4, 4); (M, N) bool."""
+    ph = _homogeneous(p)
+    cloud = _cloud_box(ph) if occluders or t.shape[0] >= _CULL_MIN_POSES else None
+    mask = _frustum_mask(p, t, intrinsics, cfg, ph, cloud if t.shape[0] >= _CULL_MIN_POSES else None)
+    if occluders and mask.any():
+        relevant = [_may_hide_in_view(occ, t, intrinsics) for occ in occluders]
+        mask &= ~_hidden(p, t[:, :3, 3], occluders, mask, relevant, ph, cloud)
+    if depth is not None:
+        d = _check_depth(depth)
+        if mask.any():
+            mask[0] &= ~_depth_hidden(p, t[0], d, intrinsics, cfg)
+    return mask
 
 
 def visible(
@@ -423,8 +627,9 @@ def visible(
     Hidden means the camera-to-point segment crosses an occluder, or (single pose with a depth
     image only) the measured depth at the point's pixel is nearer than the point's optical depth
     by more than ``cfg.occlusion_margin``; NaN depth carries no information and hides nothing.
-    The occluder test runs blockwise, skipping blocks with no pair inside the frustum and, per
-    occluder, the poses whose viewing pyramid it lies wholly outside.
+    The occluder test runs blockwise, skipping the poses with no point inside the frustum and,
+    per occluder, the poses whose viewing pyramid it lies wholly outside or whose shadow misses
+    the points' bounding box.
 
     Args:
         points: (N, 3) points in ``map``.
@@ -442,16 +647,7 @@ def visible(
     t, single = _as_poses(poses)
     if depth is not None and t.shape[0] != 1:
         raise InvalidInputError(f"depth: a depth image belongs to one pose, got {t.shape[0]} poses")
-    mask = _frustum_mask(p, t, intrinsics, cfg)
-    occluders = tuple(occluders)
-    if occluders and mask.any():
-        relevant = [_may_hide_in_view(occ, t, intrinsics) for occ in occluders]
-        mask &= ~_hidden(p, t[:, :3, 3], occluders, mask, relevant)
-    if depth is not None:
-        d = _check_depth(depth)
-        ni = np.nonzero(mask[0])[0]
-        if ni.size:
-            mask[0, ni[_depth_hidden(p, t[0], ni, d, intrinsics, cfg)]] = False
+    mask = _visible(p, t, intrinsics, cfg, tuple(occluders), depth)
     return mask[0] if single else mask
 
 
@@ -516,7 +712,7 @@ class SensorModel:
             if z.shape != (3,) or not np.all(np.isfinite(z)):
                 raise InvalidInputError(f"target_point: expected 3 finite numbers, got {target_point!r}")
         cfg = self.cfg
-        vis = visible(p, t[0], intrinsics, cfg, occluders, depth)
+        vis = _visible(p, t, intrinsics, cfg, tuple(occluders), depth)[0]
         diff = p - t[0, :3, 3]
         dist = np.sqrt(np.einsum("ni,ni->n", diff, diff))
         pd_xi = cfg.p_d * depth_coefficient(dist, cfg)

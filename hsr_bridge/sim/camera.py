@@ -68,13 +68,31 @@ class DepthCamera:
         w, h = intrinsics.width, intrinsics.height
         u = (np.arange(w) + 0.5 - intrinsics.cx) / intrinsics.fx
         v = (np.arange(h) + 0.5 - intrinsics.cy) / intrinsics.fy
-        self._rays_cam = np.stack(np.broadcast_arrays(u[None, :], v[:, None], np.ones((h, w))), axis=-1).reshape(-1, 3)
+        rays = np.stack(np.broadcast_arrays(u[None, :], v[:, None], np.ones((h, w))), axis=-1).reshape(-1, 3)
+        self._rays_cam_t = np.ascontiguousarray(rays.T)
+        """(3, H W) optical-frame ray directions, one row per component: R @ this gives each map-frame
+        component as one contiguous image (the same products as rays @ R^T, row by row)."""
+        self._aabbs: dict = {}
+        """Primitive -> (lower, upper): the static world's boxes are worked out once."""
 
     def ray_directions(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Map-frame direction components (H, W) of every pixel ray for a camera pose T_map_camera."""
         h, w = self.intrinsics.height, self.intrinsics.width
-        d = self._rays_cam @ np.asarray(pose)[:3, :3].T
-        return d[:, 0].reshape(h, w), d[:, 1].reshape(h, w), d[:, 2].reshape(h, w)
+        d = np.asarray(pose)[:3, :3] @ self._rays_cam_t
+        return d[0].reshape(h, w), d[1].reshape(h, w), d[2].reshape(h, w)
+
+    def _bounds(self, primitives: list[tuple[int, Primitive]]) -> tuple[np.ndarray, np.ndarray]:
+        """(K, 3) lower and upper corners of the primitives' bounding boxes (cached per primitive)."""
+        cache = self._aabbs
+        if len(cache) > 4096:  # moving primitives are new objects every frame
+            cache.clear()
+        boxes = []
+        for _, prim in primitives:
+            b = cache.get(prim)
+            if b is None:
+                b = cache[prim] = aabb(prim)
+            boxes.append(b)
+        return np.array([b[0] for b in boxes]), np.array([b[1] for b in boxes])
 
     def _rects(self, pose: np.ndarray, lowers: np.ndarray, uppers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(K, 4) pixel rectangles (v0, v1, u0, u1) bounding the primitives' boxes (empty = culled),
@@ -142,12 +160,11 @@ class DepthCamera:
         rects: dict[int, tuple[int, int, int, int]] = {}
         extents: dict[int, tuple[float, float, float, float]] = {}
         if primitives:
-            boxes = [aabb(p) for _, p in primitives]
-            lowers = np.array([b[0] for b in boxes])
-            uppers = np.array([b[1] for b in boxes])
+            lowers, uppers = self._bounds(primitives)
             rect_arr, extent_arr = self._rects(pose, lowers, uppers)
+            rect_list, extent_list = rect_arr.tolist(), extent_arr.tolist()
             for k, (iid, prim) in enumerate(primitives):
-                v0, v1, u0, u1 = (int(x) for x in rect_arr[k])
+                v0, v1, u0, u1 = rect_list[k]
                 if v1 <= v0 or u1 <= u0:
                     continue
                 sl = (slice(v0, v1), slice(u0, u1))
@@ -158,14 +175,14 @@ class DepthCamera:
                 closer = t < cur
                 if not closer.any():
                     continue
-                hit_t[sl] = np.where(closer, t, cur)
+                np.copyto(cur, t, where=closer)
                 labels[sl][closer] = iid
                 if prim_index is not None:
                     prim_index[sl][closer] = k
                     prim_rects.append((k, v0, v1, u0, u1))
                 r = rects.get(iid)
                 rects[iid] = (v0, v1, u0, u1) if r is None else (min(r[0], v0), max(r[1], v1), min(r[2], u0), max(r[3], u1))
-                e, x = extents.get(iid), tuple(float(c) for c in extent_arr[k])
+                e, x = extents.get(iid), tuple(extent_list[k])
                 extents[iid] = x if e is None else (min(e[0], x[0]), max(e[1], x[1]), min(e[2], x[2]), max(e[3], x[3]))
         labels[hit_t > self.d_max] = NO_HIT_ID
         depth = hit_t.astype(np.float32)

@@ -90,18 +90,26 @@ def ray_box(o, dx, dy, dz, lower, upper, *, inv=None) -> np.ndarray:
     if inv is None:
         with np.errstate(divide="ignore"):
             inv = (1.0 / np.asarray(dx), 1.0 / np.asarray(dy), 1.0 / np.asarray(dz))
+    shape = np.shape(inv[0])
+    inv = tuple(np.atleast_1d(x) for x in inv)
+    # In place: three temporaries of the rays' shape besides the result, whatever the slabs.
     with np.errstate(invalid="ignore"):
-        t_near = None
-        t_far = None
+        a = b = c = t_near = t_far = None
         for axis in range(3):
-            a = (lower[axis] - o[axis]) * inv[axis]
-            b = (upper[axis] - o[axis]) * inv[axis]
-            lo = np.fmin(a, b)
-            hi = np.fmax(a, b)
-            t_near = lo if t_near is None else np.fmax(t_near, lo)
-            t_far = hi if t_far is None else np.fmin(t_far, hi)
-        hit = (t_near <= t_far) & (t_near > T_EPS)
-    return np.where(hit, t_near, np.inf)
+            a = np.multiply(lower[axis] - o[axis], inv[axis], out=a)
+            b = np.multiply(upper[axis] - o[axis], inv[axis], out=b)
+            if t_near is None:
+                t_near = np.fmin(a, b)
+                t_far = np.fmax(a, b)
+            else:
+                c = np.fmin(a, b, out=c)
+                np.fmax(t_near, c, out=t_near)
+                np.fmax(a, b, out=a)
+                np.fmin(t_far, a, out=t_far)
+        hit = np.less_equal(t_near, t_far)
+        hit &= t_near > T_EPS
+    t_near[~hit] = np.inf
+    return t_near.reshape(shape)
 
 
 def ray_cylinder(o, dx, dy, dz, center, radius: float, height: float) -> np.ndarray:
