@@ -247,9 +247,9 @@ class FeatureExtractor:
             for det in others:
                 if target_z is not None and det.point is not None and (
                     float(world_to_camera(np.asarray(det.point, dtype=np.float64)[None], pose)[0, 2])
-                    > target_z - self.cfg.lambda_depth
+                    >= target_z
                 ):
-                    continue  # not in front of where the target was: beside or behind it, no occluder
+                    continue  # not nearer than where the target was: beside or behind it, no occluder
                 r = overlap_ratio(det.bbox, last_bbox)
                 if r > max_or:
                     max_or, occluding = r, det
@@ -467,10 +467,11 @@ class OcclusionEvidence:
             valid = patch[np.isfinite(patch) & (patch > 0)]
             if valid.size:
                 depth_drop |= bool(float(np.median(valid)) < pc[2] - cfg.context.lambda_depth)
-        elif not in_view:
-            found = markers + self.estimated
-            if found:
-                overlap |= bool(occluded(est[None], pose[:3, 3], found)[0, 0])
+        found = markers + self.estimated
+        if found and (probe_in_view or not in_view):
+            # a found occluder on the line of sight to where the target was (in view) or to the estimate
+            point = probe if probe_in_view else est
+            overlap |= bool(occluded(point[None], pose[:3, 3], found)[0, 0])
         if (depth_drop, overlap) == (features.depth_drop, features.overlap):
             return features
         return dataclasses.replace(features, depth_drop=depth_drop, overlap=overlap)
