@@ -30,7 +30,8 @@ import numpy as np
 
 from .action_models import TakenTargetBelief
 from .config import TrackerConfig
-from .context import ContextBelief, ContextEstimator, OracleContext
+from .context import ContextBelief
+from .context_learned import agent_signals, make_context_belief
 from .decision import DecisionInput, Method, method_spec, motion_belief
 from .executors import Executor, ExecutorInput, make_executor
 from .features import DetectionGate, FeatureExtractor, Features, OcclusionEvidence, Sightings
@@ -100,9 +101,9 @@ class TrackerAgent:
         self.spread = TakenTargetBelief(cfg)
         self.evidence = OcclusionEvidence(cfg)
         self.velocity = VelocityEstimate(cfg.motion, cfg.agent.velocity_smoothing)
-        self.context: ContextBelief = (
-            ContextEstimator(cfg.context, cfg.sensor) if self._context_truth is None else OracleContext(self._context_truth)
-        )
+        # Bayes (eq. 22-23), learned (a GRU; torch loaded only then) or the oracle's: cfg.context.estimator.
+        self.context: ContextBelief = make_context_belief(cfg, truth=self._context_truth,
+                                                          signals=lambda: agent_signals(self))
         self.views = ViewPlanner(cfg, self.world, self._rng)
         self.filter: ParticleFilter | None = None
         self._last_t: float | None = None

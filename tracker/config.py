@@ -244,6 +244,10 @@ class ContextConfig(_Section):
     impossible; Irrecoverable has no floor (it follows failed actions and the timeout only)."""
     irrecoverable_timeout_s: float = field(default=60.0, metadata=bounds(0.0, lo_open=True))
     """Failure mode: target not re-located within this time -> Irrecoverable (paper: 1 min)."""
+    estimator: Literal["bayes", "learned"] = "bayes"
+    """Which context belief the agent runs: ``bayes``, the naive-Bayes recursion of eq. 22-23 (the
+    paper's); ``learned``, the recurrent network of :mod:`tracker.context_learned` (the paper's
+    future work; needs the ``learn`` extra, torch, and the model assets/models/context_gru.pt)."""
 
     def _check(self, key: str) -> None:
         # The field checks have run: every table is a tuple of tuples of finite numbers.

@@ -58,8 +58,14 @@ class PanelOptions:
     """The camera image is scaled up (nearest) to at least this width, so that its labels stay readable."""
 
 
-def belief_html(belief: np.ndarray) -> str:
-    """Four horizontal bars for b(s) over (V, O, D, I); the argmax row is highlighted and marked."""
+ESTIMATOR_LABELS = {"bayes": "naive Bayes, eq. 22-23", "learned": "learned GRU"}
+"""How the belief bars name the context estimator that runs (``context.estimator``)."""
+
+
+def belief_html(belief: np.ndarray, estimator: str | None = None) -> str:
+    """Four horizontal bars for b(s) over (V, O, D, I); the argmax row is highlighted and marked.
+
+    ``estimator`` (``context.estimator``), when given, is named in the title."""
     b = np.nan_to_num(np.asarray(belief, dtype=np.float64).ravel(), nan=0.0)
     top = int(np.argmax(b)) if b.size == 4 else -1
     rows = []
@@ -75,7 +81,8 @@ def belief_html(belief: np.ndarray) -> str:
             f'<span style="display:block;height:10px;width:{100 * min(max(p, 0.0), 1.0):.1f}%;background:{CONTEXT_COLORS[i]}"></span></span>'
             f' <span class="ctx-p">{p:.2f}</span>{mark}</div>'
         )
-    return (f'<div class="context-belief" style="padding:0 {_PAD}"><b>Context belief b(s)</b>' + "".join(rows)
+    which = "" if estimator is None else f' <span class="ctx-estimator">({ESTIMATOR_LABELS.get(estimator, estimator)})</span>'
+    return (f'<div class="context-belief" style="padding:0 {_PAD}"><b>Context belief b(s)</b>{which}' + "".join(rows)
             + "</div>")
 
 
@@ -206,14 +213,16 @@ class PanelsView:
         with_truth: draw the true distance beside the estimated one (demo and replay with ground truth).
     """
 
-    def __init__(self, gui: Any, *, with_truth: bool, options: PanelOptions = PanelOptions()) -> None:
+    def __init__(self, gui: Any, *, with_truth: bool, options: PanelOptions = PanelOptions(),
+                 estimator: str | None = None) -> None:
         import viser.uplot as uplot
 
         self._opt = options
+        self._estimator = estimator
         self._with_truth = with_truth
         self._uplot = uplot
         self.action = gui.add_html(action_html_placeholder())
-        self.belief = gui.add_html(belief_html(np.full(4, 0.25)) + relocation_html(np.full((3, 2), np.nan)))
+        self.belief = gui.add_html(belief_html(np.full(4, 0.25), estimator) + relocation_html(np.full((3, 2), np.nan)))
         self.theta = gui.add_html(theta_html(np.zeros(4)))
         with gui.add_folder("Camera", expand_by_default=True):
             self.image = gui.add_image(np.zeros((120, 160, 3), np.uint8), label=None, format="jpeg", jpeg_quality=80)
@@ -318,7 +327,7 @@ class PanelsView:
                metrics_text: str | None = None, render_cost_s: float | None = None) -> None:
         """Refresh the panels; the heavier ones at most at their configured periods."""
         self.action.content = action_html(snapshot)
-        self.belief.content = belief_html(snapshot.context_belief) + relocation_html(snapshot.relocation)
+        self.belief.content = belief_html(snapshot.context_belief, self._estimator) + relocation_html(snapshot.relocation)
         self.theta.content = theta_html(snapshot.theta)
         if force or now - self._last_image >= self._opt.image_period_s:
             self._last_image = now

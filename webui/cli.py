@@ -26,6 +26,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("webui.replay", "play a run log (MCAP) back into the dashboard"),
     "metrics": ("hsr_bridge.runlog", "recompute SR/TR/ART/FT from a run log (MCAP)"),
     "config": ("tracker.config_cli", "print or check a configuration file"),
+    "dataset": ("hsr_bridge.learning.dataset", "simulated episodes -> a dataset for the learned context belief"),
+    "train-context": ("hsr_bridge.learning.train", "train the learned (GRU) context belief on a dataset; needs .[learn]"),
 }
 
 

@@ -184,7 +184,8 @@ class Dashboard:
             self.controls = ControlsView(server, runner, sim=sim if mode == "demo" else None,
                                          on_truth_toggle=self._set_truth_visible if mode == "demo" else None,
                                          options=options.controls, operator_token=operator_token)
-        self.panels = PanelsView(server.gui, with_truth=self._truth_known, options=options.panels)
+        self.panels = PanelsView(server.gui, with_truth=self._truth_known, options=options.panels,
+                                 estimator=config.context.estimator)
         # Right under the operator's state (before the camera), so that a first-time viewer finds it.
         with server.gui.add_folder("3D view legend", expand_by_default=True, order=self.panels.theta.order + 0.5):
             self.legend = server.gui.add_html(legend_html(with_truth=self.scene.truth_enabled))

@@ -40,6 +40,7 @@ from typing import Any, Sequence
 from tracker._cli import CommandParser, seconds, seed
 from tracker.assets import asset_path
 from tracker.config import TrackerConfig
+from tracker.context_learned import add_context_option, apply_context_option
 from tracker.decision import METHODS
 
 from ._serve import open_server, serve_until_interrupted
@@ -351,6 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=METHODS, default=None,
                    help="decision method (default: the config's, despot)")
     p.add_argument("--config", default=None, help="TOML configuration file (default: paper defaults)")
+    add_context_option(p)
     p.add_argument("--sensing", choices=PROFILE_NAMES, default=PROFILE_NAMES[0],
                    help="simulated sensing: realistic or ideal (the filter's own sensor model)")
     p.add_argument("--log", default=None, metavar="RUN.mcap", help="record the run for `activetrack replay`")
@@ -370,7 +372,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(list(argv) if argv is not None else None)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("websockets").setLevel(logging.WARNING)
-    config = TrackerConfig.load(args.config) if args.config else TrackerConfig()
+    config = apply_context_option(TrackerConfig.load(args.config) if args.config else TrackerConfig(), args.context)
     try:
         app = build_demo(scenario=args.scenario, world=args.world, seed=args.seed, host=args.host, port=args.port,
                          method=args.method, config=config, log_path=args.log, operator_token=args.token,

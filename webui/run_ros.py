@@ -35,6 +35,7 @@ import time
 from typing import Any, Sequence
 
 from tracker._cli import CommandParser, seconds, seed
+from tracker.context_learned import add_context_option, apply_context_option
 from tracker.decision import METHODS
 
 __all__ = ["main", "build_parser", "RosSession", "start_session"]
@@ -46,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", default=None, help="ROS parameter YAML (default: assets/hsr_params.yaml)")
     p.add_argument("--world", default=None, help="world the agent knows (name or file); default: the parameter file's")
     p.add_argument("--config", default=None, help="tracker config TOML (default: paper defaults)")
+    add_context_option(p)
     p.add_argument("--no-dashboard", action="store_true", help="run headless")
     p.add_argument("--log", default=None, metavar="RUN.mcap", help="write the run log here")
     p.add_argument("--no-camera-preview", action="store_true",
@@ -136,7 +138,7 @@ def start_session(args: argparse.Namespace) -> RosSession:
     if args.no_dashboard and not autostart and not params.topics.stop:
         raise ValueError("--no-dashboard with topics.stop disabled leaves no way to resume the base; "
                          "pass --autostart or set topics.stop")
-    config = TrackerConfig.load(args.config) if args.config else TrackerConfig()
+    config = apply_context_option(TrackerConfig.load(args.config) if args.config else TrackerConfig(), args.context)
     world_map, world = _world(args.world if args.world is not None else params.world, params)
     robot = RosRobot(params, config)
     agent = TrackerAgent(config, world=world_map, seed=args.seed, method=args.method)

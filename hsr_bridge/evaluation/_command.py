@@ -20,6 +20,7 @@ from pathlib import Path
 
 from tracker._cli import CommandParser, count, seed
 from tracker.config import ConfigError, TrackerConfig
+from tracker.context_learned import add_context_option, apply_context_option
 from tracker.decision import METHODS
 
 from ..sim import PROFILE_NAMES, SimulationFileError
@@ -50,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the sweep whose shards are in --out")
     p.add_argument("--report-only", action="store_true", help="write the report of the shards in --out, run nothing")
     p.add_argument("--config", help="tracker configuration TOML (default: paper defaults)")
+    add_context_option(p)
     p.add_argument("--out", default="reports/eval", help="report folder (its shards/ holds the trials)")
     return p
 
@@ -76,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     command = "activetrack eval " + " ".join(argv if argv is not None else sys.argv[2:])
     t0 = time.perf_counter()
     try:
-        config = TrackerConfig.load(args.config) if args.config else TrackerConfig()
+        config = apply_context_option(TrackerConfig.load(args.config) if args.config else TrackerConfig(), args.context)
         shards = plan_shards(preset, seed=args.seed, shard_size=args.shard_size)
         if args.report_only:
             headers, results = load_shards(out)

@@ -175,7 +175,12 @@ def plan_shards(preset: Preset, *, seed: int = 0, shard_size: int = 10) -> list[
 
 
 def _shard_job(shard: Shard, config_dict: dict, sensing: Sensing) -> list[dict]:
-    return [r.to_dict() for r in shard.run(TrackerConfig.from_dict(config_dict), sensing)]
+    config = TrackerConfig.from_dict(config_dict)
+    if config.context.estimator == "learned":  # one core per worker: torch's own threads would fight the pool
+        import torch
+
+        torch.set_num_threads(1)
+    return [r.to_dict() for r in shard.run(config, sensing)]
 
 
 def _write_shard(path: Path, header: SweepHeader, shard: Shard, results: list[dict]) -> None:

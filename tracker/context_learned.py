@@ -1,0 +1,374 @@
+"""A learned, memory-based context belief: a small GRU over the history of the cycle's inputs.
+
+The paper's future work ("a memory-based approach that uses historical data should be used to
+predict context. Recurrent Neural Networks might be a good solution"). :class:`LearnedContext` is
+a :class:`~tracker.context.ContextBelief` like the naive-Bayes :class:`~tracker.context.ContextEstimator`
+of eq. 22-23: the agent feeds its output to the motion mixture (eq. 3-6) and the planner exactly
+where it feeds the Bayes belief.
+
+Each cycle :class:`ContextFeatures` turns what the agent knows into one input vector
+(:data:`FEATURE_NAMES`): Theta (eq. 31), the running action and its status, the camera-target
+distance, the in-view share m, the time since the last confirmed sighting, the spread of the
+particle belief, and the naive-Bayes posterior itself (run alongside, so the network learns a
+correction of eq. 22-23 rather than the table from scratch). The network keeps its hidden state
+across cycles; the output is floored like the Bayes belief's (``context.belief_floor``; no floor on
+Irrecoverable).
+
+torch is imported lazily, by the functions that need it: the Bayes default never loads it
+(``tests/test_context_learned.py`` checks ``sys.modules``). A model file carries its input
+specification, :data:`FEATURE_VERSION`, the hash of the configuration sections its inputs depend
+on (:func:`config_hash`) and the scenario left out of its training; :func:`load_context_model`
+refuses a missing, corrupt or mismatched file with one line (:class:`ContextModelError`), never a
+silent fall-back to Bayes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .assets import asset_path
+from .config import TrackerConfig
+from .context import ContextBelief, ContextEstimator, OracleContext, _apply_floor
+from .types import Action, Context, InvalidInputError
+
+__all__ = [
+    "FEATURE_VERSION",
+    "FEATURE_NAMES",
+    "default_model_path",
+    "ContextModelError",
+    "ContextSignals",
+    "ContextFeatures",
+    "ContextModel",
+    "LearnedContext",
+    "agent_signals",
+    "config_hash",
+    "load_context_model",
+    "save_context_model",
+    "build_gru",
+    "require_torch",
+    "make_context_belief",
+    "add_context_option",
+    "apply_context_option",
+]
+
+FEATURE_VERSION = 1
+"""Bumped whenever :data:`FEATURE_NAMES` or their computation changes; a model of another version is refused."""
+
+_STATUSES = ("idle", "running", "succeeded", "failed")
+
+FEATURE_NAMES: tuple[str, ...] = (
+    "theta_target", "theta_overlap", "theta_depth", "theta_human",
+    "action_none", "action_track", "action_search", "action_active_move",
+    *(f"status_{s}" for s in _STATUSES),
+    "completed",
+    "target_distance_over_dmax", "has_distance",
+    "in_view_share",
+    "log1p_time_unseen_s",
+    "log_spread_m",
+    "bayes_visible", "bayes_occluded", "bayes_disappearance", "bayes_irrecoverable",
+)
+"""The model's inputs per cycle, in order (version :data:`FEATURE_VERSION`)."""
+
+NUM_FEATURES = len(FEATURE_NAMES)
+
+def default_model_path() -> Path:
+    """The committed model, assets/models/context_gru.pt (trained by ``activetrack train-context``; see
+    assets/models/README.md)."""
+    return asset_path("models", "context_gru.pt")
+
+INSTALL_HINT = "pip install -e '.[learn]' -c constraints/cpu-torch.txt in the activetrack folder"
+
+
+class ContextModelError(InvalidInputError):
+    """A learned context model cannot be used: torch missing, or the file missing, corrupt or mismatched."""
+
+
+@dataclass(frozen=True)
+class ContextSignals:
+    """What the learned belief reads from the agent each cycle besides the arguments of ``step``.
+
+    Attributes:
+        t: the frame's time (s), None before the first frame.
+        last_seen_t: time of the last confirmed sighting (s), None before it.
+        status: the running action's status (``idle``, ``running``, ``succeeded``, ``failed``).
+        spread: the particle belief's weighted horizontal standard deviation (m), None before the filter exists.
+    """
+
+    t: float | None = None
+    last_seen_t: float | None = None
+    status: str = "idle"
+    spread: float | None = None
+
+
+def agent_signals(agent: Any) -> ContextSignals:
+    """The :class:`ContextSignals` of a :class:`tracker.agent.TrackerAgent` in the middle of its cycle."""
+    spread = None
+    pf = agent.filter
+    if pf is not None:
+        w = pf.belief.weights()
+        xy = pf.belief.positions[:, :2]
+        mean = w @ xy
+        spread = float(math.sqrt(max(float(w @ np.sum((xy - mean) ** 2, axis=1)), 0.0)))
+    return ContextSignals(t=agent._last_t, last_seen_t=agent.sightings.last_seen_t, status=agent._status, spread=spread)
+
+
+def config_hash(config: TrackerConfig) -> str:
+    """Hash of the configuration the inputs depend on: the context section (its choice of estimator
+    aside) and the sensor section, which make the Bayes posterior and the distance feature."""
+    ctx = config.context.to_dict()
+    ctx.pop("estimator", None)
+    text = json.dumps({"context": ctx, "sensor": config.sensor.to_dict()}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+class ContextFeatures:
+    """One input vector per cycle (:data:`FEATURE_NAMES`), with the naive-Bayes belief run alongside.
+
+    Args:
+        config: the tracker configuration (context and sensor sections).
+        signals: returns the agent's :class:`ContextSignals` of the current cycle.
+    """
+
+    def __init__(self, config: TrackerConfig, signals: Callable[[], ContextSignals]) -> None:
+        self.config = config
+        self.signals = signals
+        self.bayes = ContextEstimator(config.context, config.sensor)
+
+    def reset(self) -> None:
+        self.bayes.reset()
+
+    def declare(self, context: Context) -> None:
+        self.bayes.declare(context)
+
+    def step(self, theta, action: Action | None, completed: bool, target_distance: float | None = None,
+             in_view: float | None = None) -> np.ndarray:
+        """The (NUM_FEATURES,) float32 inputs of this cycle; advances the Bayes belief (InvalidInputError as it does)."""
+        bayes = self.bayes.step(theta, action, completed, target_distance=target_distance, in_view=in_view)
+        sig = self.signals()
+        x = np.zeros(NUM_FEATURES, dtype=np.float32)
+        x[0:4] = np.asarray(theta, dtype=np.float64)
+        x[4 + (0 if action is None else 1 + int(Action(action)))] = 1.0
+        x[8 + (_STATUSES.index(sig.status) if sig.status in _STATUSES else 0)] = 1.0
+        x[12] = float(bool(completed))
+        if target_distance is not None:
+            x[13] = min(float(target_distance) / self.config.sensor.d_max, 2.0)
+            x[14] = 1.0
+        x[15] = 1.0 if in_view is None else float(in_view)
+        unseen = 0.0 if sig.t is None or sig.last_seen_t is None else max(sig.t - sig.last_seen_t, 0.0)
+        x[16] = math.log1p(unseen)
+        x[17] = math.log(max(sig.spread, 1e-3)) if sig.spread is not None else 0.0
+        x[18:22] = bayes
+        return x
+
+
+def require_torch():
+    """The torch module, or :class:`ContextModelError` saying how to install the extra."""
+    try:
+        import torch
+    except ModuleNotFoundError:
+        raise ContextModelError(f"the learned context estimator needs torch, which is not installed: {INSTALL_HINT}") from None
+    return torch
+
+
+def build_gru(num_inputs: int, hidden: int, num_classes: int):
+    """The network: a one-layer GRU over the input history and a linear read-out of the class logits.
+
+    ``forward(x (B, T, F), h0 (1, B, H) or None) -> (logits (B, T, C), h (1, B, H))``.
+    """
+    torch = require_torch()
+
+    class ContextGRU(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.gru = torch.nn.GRU(num_inputs, hidden, batch_first=True)
+            self.head = torch.nn.Linear(hidden, num_classes)
+
+        def forward(self, x, h0=None):
+            out, h = self.gru(x, h0)
+            return self.head(out), h
+
+    return ContextGRU()
+
+
+@dataclass
+class ContextModel:
+    """A loaded model with the specification it was trained on.
+
+    Attributes:
+        network: the torch module (:func:`build_gru`), in eval mode.
+        mean, std: (F,) input normalisation of the training set.
+        spec: the file's metadata (feature names and version, config hash, left-out scenario, ...).
+    """
+
+    network: Any
+    mean: np.ndarray
+    std: np.ndarray
+    spec: dict
+
+
+_REQUIRED = ("feature_version", "feature_names", "config_hash", "hidden", "num_classes", "mean", "std", "state_dict",
+             "left_out_scenario")
+
+
+def save_context_model(path: str | Path, network, *, mean: np.ndarray, std: np.ndarray, spec: dict) -> None:
+    """Write a model file: the weights (float32), the normalisation and ``spec`` (JSON-able values).
+
+    Raises:
+        TypeError: ``spec`` holds a value JSON cannot write.
+    """
+    torch = require_torch()
+    data = json.loads(json.dumps(spec))  # plain values only: the file loads with weights_only=True
+    data.update(state_dict={k: v.detach().clone() for k, v in network.state_dict().items()},
+                mean=[float(v) for v in mean], std=[float(v) for v in std])
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    torch.save(data, str(path))
+
+
+def load_context_model(path: str | Path | None = None, *, config: TrackerConfig | None = None,
+                       feature_names: tuple[str, ...] = FEATURE_NAMES, feature_version: int | None = FEATURE_VERSION) -> ContextModel:
+    """Load and check a model file (default: :func:`default_model_path`).
+
+    Args:
+        path: the ``.pt`` file.
+        config: when given, the file's config hash must be :func:`config_hash` of it.
+        feature_names, feature_version: the inputs the caller will feed (None: do not check the version).
+
+    Raises:
+        ContextModelError: torch is missing; the file is missing, unreadable or not a model file; its
+            inputs, feature version or config hash differ from the caller's.
+    """
+    torch = require_torch()
+    path = Path(path) if path is not None else default_model_path()
+    where = f"context model {path}"
+    if not path.is_file():
+        raise ContextModelError(f"{where}: no such file (train one with `activetrack train-context`)")
+    try:
+        data = torch.load(str(path), map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises many types on a damaged file
+        raise ContextModelError(f"{where}: not a readable model file ({type(err).__name__}); retrain or restore it") from None
+    if not isinstance(data, dict) or any(k not in data for k in _REQUIRED):
+        missing = [k for k in _REQUIRED if not isinstance(data, dict) or k not in data]
+        raise ContextModelError(f"{where}: not a context model (missing {', '.join(missing)})")
+    if feature_version is not None and data["feature_version"] != feature_version:
+        raise ContextModelError(f"{where}: trained on feature version {data['feature_version']}, this code computes "
+                                f"version {feature_version}; retrain it (activetrack dataset + train-context)")
+    if tuple(data["feature_names"]) != tuple(feature_names):
+        raise ContextModelError(f"{where}: its inputs ({len(data['feature_names'])} features) are not the ones this code "
+                                f"feeds ({len(feature_names)}); retrain it")
+    if config is not None and data["config_hash"] != config_hash(config):
+        raise ContextModelError(f"{where}: trained with context/sensor configuration {data['config_hash']}, this one is "
+                                f"{config_hash(config)}; retrain it with this configuration or use --context bayes")
+    try:
+        net = build_gru(len(feature_names), int(data["hidden"]), int(data["num_classes"]))
+        net.load_state_dict(data["state_dict"])
+    except Exception as err:
+        raise ContextModelError(f"{where}: weights do not fit the network ({type(err).__name__}); retrain it") from None
+    net.eval()
+    spec = {k: v for k, v in data.items() if k not in ("state_dict", "mean", "std")}
+    std = np.asarray(data["std"], dtype=np.float32)
+    return ContextModel(network=net, mean=np.asarray(data["mean"], dtype=np.float32), std=np.where(std > 1e-6, std, 1.0), spec=spec)
+
+
+_CACHE: dict[tuple, ContextModel] = {}
+
+
+def _cached_model(config: TrackerConfig, path: Path | None = None) -> ContextModel:
+    """One load per (file, modification time, config hash) and process (an agent reset reloads nothing)."""
+    require_torch()
+    path = Path(path) if path is not None else default_model_path()
+    try:
+        stamp = path.stat().st_mtime_ns
+    except OSError:
+        stamp = None
+    key = (str(path), stamp, config_hash(config))
+    if key not in _CACHE:
+        _CACHE[key] = load_context_model(path, config=config)
+    return _CACHE[key]
+
+
+class LearnedContext:
+    """b(s) from the GRU over the history of :class:`ContextFeatures` (a :class:`~tracker.context.ContextBelief`).
+
+    Args:
+        model: a loaded :class:`ContextModel`.
+        config: the tracker configuration (floors, the Bayes belief run alongside).
+        signals: the agent's per-cycle :class:`ContextSignals`.
+    """
+
+    name = "learned"
+
+    def __init__(self, model: ContextModel, config: TrackerConfig, signals: Callable[[], ContextSignals]) -> None:
+        self.torch = require_torch()
+        self.model = model
+        self.features = ContextFeatures(config, signals)
+        self._floor = np.full(4, config.context.belief_floor)
+        self._floor[Context.IRRECOVERABLE] = 0.0
+        self._initial = np.array(config.context.initial_belief, dtype=np.float64)
+        self.reset()
+
+    @property
+    def belief(self) -> np.ndarray:
+        return self._belief.copy()
+
+    def reset(self) -> None:
+        self.features.reset()
+        self._h = None
+        self._belief = self._initial.copy()
+
+    def declare(self, context: Context) -> None:
+        """As the Bayes belief: 1 on ``context``, the floor elsewhere (the network's memory is kept)."""
+        self.features.declare(context)
+        b = np.full(4, self.features.config.context.belief_floor)
+        b[context] = 1.0
+        self._belief = b / b.sum()
+
+    def step(self, theta, action: Action | None, completed: bool, target_distance: float | None = None,
+             in_view: float | None = None) -> np.ndarray:
+        """Advance the network one cycle; returns b(s). On InvalidInputError the belief is left unchanged."""
+        x = (self.features.step(theta, action, completed, target_distance, in_view) - self.model.mean) / self.model.std
+        torch = self.torch
+        with torch.inference_mode():
+            logits, self._h = self.model.network(torch.from_numpy(x.astype(np.float32)).view(1, 1, -1), self._h)
+            p = torch.softmax(logits.view(-1).double(), dim=0).numpy()
+        self._belief = _apply_floor(p / p.sum(), self._floor)
+        return self._belief.copy()
+
+
+def make_context_belief(config: TrackerConfig, *, truth: Callable[[], Context] | None,
+                        signals: Callable[[], ContextSignals]) -> ContextBelief:
+    """The agent's context belief: the oracle's when ``truth`` is given, else ``config.context.estimator``'s.
+
+    Raises:
+        ContextModelError: ``learned`` without torch, or without a usable model file.
+    """
+    if truth is not None:
+        return OracleContext(truth)
+    if config.context.estimator == "learned":
+        return LearnedContext(_cached_model(config), config, signals)
+    return ContextEstimator(config.context, config.sensor)
+
+
+# ------------------------------------------------------------------ command-line options
+def add_context_option(parser: argparse.ArgumentParser) -> None:
+    """``--context bayes|learned`` (default: the configuration's ``context.estimator``)."""
+    parser.add_argument("--context", choices=("bayes", "learned"), default=None,
+                        help="context belief: the naive-Bayes filter of eq. 22-23 or the learned GRU "
+                             "(default: the config's context.estimator, bayes)")
+
+
+def apply_context_option(config: TrackerConfig, choice: str | None) -> TrackerConfig:
+    """``config`` with ``--context`` applied; a learned estimator is loaded now, so that a missing torch or
+    a bad model file stops the command before it starts (:class:`ContextModelError`)."""
+    if choice is not None and choice != config.context.estimator:
+        config = config.replace(context__estimator=choice)
+    if config.context.estimator == "learned":
+        _cached_model(config)
+    return config
