@@ -222,7 +222,7 @@ def build_action_models(
     track_pose = camera_poses(_limit_head(track_view[None], config), head)
     clear_after = crossing_time(track_pose[0, :2, 3], people, agent.person_radius, agent.moving_person_speed)
     moving = clear_after <= ex.look_duration_s
-    boxes = _person_boxes(people, config)
+    boxes = person_occluders(people[:, :3], config.agent)
     standing = tuple(b for b, m in zip(boxes, moving) if not m)
     walking = [(b, t) for b, m, t in zip(boxes, moving, clear_after) if m]
     # ActiveMove drives to q* and looks; the people who are walking will have moved on.
@@ -337,7 +337,3 @@ def _spread_lattice(estimate: np.ndarray, config: TrackerConfig) -> tuple[np.nda
                               np.full(r.size, estimate[2])])
     w = (r * np.exp(-0.5 * (r / sigma) ** 2)).ravel()
     return points, w / w.sum()
-
-
-def _person_boxes(people: np.ndarray, config: TrackerConfig):
-    return person_occluders(people[:, :3], config.agent)

@@ -170,16 +170,16 @@ class FeatureExtractor:
             return None
         return float(np.median(patch))
 
-    def _back_project(self, frame: Frame, bbox: BBox, z: float) -> np.ndarray | None:
-        """Map point at depth z along the ray through the bbox centre (optical frame -> map)."""
-        intr = frame.intrinsics
+    @staticmethod
+    def _back_project(pose: np.ndarray, intr: CameraIntrinsics, bbox: BBox, z: float) -> np.ndarray | None:
+        """Map point at depth z along the ray through the bbox centre (optical frame -> map, ``pose`` the camera's)."""
         u = 0.5 * (bbox[0] + bbox[2])
         v = 0.5 * (bbox[1] + bbox[3])
         p_cam = np.array([(u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z, z, 1.0])
-        p = (camera_pose(frame.q, self.head) @ p_cam)[:3]
+        p = (pose @ p_cam)[:3]
         return p if np.all(np.isfinite(p)) else None
 
-    def _carried_box(self, bbox: BBox | None, frame: Frame) -> tuple[BBox | None, float]:
+    def _carried_box(self, bbox: BBox | None, pose: np.ndarray, intr: CameraIntrinsics) -> tuple[BBox | None, float]:
         """The last target box as this frame's camera sees its point, and how much nearer (m) the point is now.
 
         Without a 3D point (no depth at the sighting) the box stays where it was. A point behind
@@ -187,10 +187,8 @@ class FeatureExtractor:
         """
         if bbox is None or self._last_point is None or self._last_pose is None:
             return bbox, 0.0
-        pose = camera_pose(frame.q, self.head)
         if np.allclose(pose, self._last_pose):
             return bbox, 0.0
-        intr = frame.intrinsics
         u0, v0, z0 = project(world_to_camera(self._last_point[None], self._last_pose), intr)
         u1, v1, z1 = project(world_to_camera(self._last_point[None], pose), intr)
         if not (np.isfinite(u1[0]) and np.isfinite(v1[0]) and z1[0] > 0.0 and z0[0] > 0.0):
@@ -234,8 +232,8 @@ class FeatureExtractor:
         if last_bbox is not None and self._last_target_t is not None:
             if t - self._last_target_t > self.cfg.feature_memory_s:
                 last_bbox = None
-        last_bbox, depth_shift = self._carried_box(last_bbox, frame)
         pose = camera_pose(frame.q, self.head)
+        last_bbox, depth_shift = self._carried_box(last_bbox, pose, intr)
         target_z = None  # optical depth of where the target was, from this camera
         if last_bbox is not None and self._last_point is not None:
             target_z = float(world_to_camera(self._last_point[None], pose)[0, 2])
@@ -277,7 +275,7 @@ class FeatureExtractor:
             else:
                 z = current_median if current_median is not None else self._median_in(depth, last_bbox, intr)
                 if z is not None and last_bbox is not None:
-                    occluder_point = self._back_project(frame, last_bbox, z)
+                    occluder_point = self._back_project(pose, intr, last_bbox, z)
 
         people_pts = [p.point for p in persons if p.point is not None]
         people = np.asarray(people_pts, dtype=np.float64).reshape(-1, 3)
@@ -286,7 +284,7 @@ class FeatureExtractor:
         self._last_t = float(t)
         if best is not None:
             self._last_bbox = best.bbox
-            self._last_pose = camera_pose(frame.q, self.head)
+            self._last_pose = pose
             self._last_target_t = float(t)
             z_target = self._median_in(depth, best.bbox, intr)
             if z_target is not None:
@@ -297,7 +295,7 @@ class FeatureExtractor:
             # this frame's box, which a fast target fills with background.
             self._last_point = None
             if self._depth_history:
-                self._last_point = self._back_project(frame, best.bbox, float(np.median([z for _, z in self._depth_history])))
+                self._last_point = self._back_project(pose, intr, best.bbox, float(np.median([z for _, z in self._depth_history])))
             elif best.point is not None:
                 self._last_point = np.asarray(best.point, dtype=np.float64)
         elif last_bbox is None:
