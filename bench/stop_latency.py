@@ -37,6 +37,8 @@ import threading
 import time
 from pathlib import Path
 
+from hsr_bridge.ros.spinning import SpinningNode
+
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = REPO / "assets" / "fake_hsr_params.yaml"
 LAUNCH_ARGS = [
@@ -65,19 +67,14 @@ def _percentile(xs: list[float], q: float) -> float:
     return s[lo] + (s[hi] - s[lo]) * (k - lo)
 
 
-class TwistClock:
+class TwistClock(SpinningNode):
     """Arrival time (time.time()) and value of every Twist on the topic, from this process's own node."""
 
     def __init__(self, topic: str, domain: int) -> None:
-        import rclpy
         from geometry_msgs.msg import Twist
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import qos_profile_sensor_data
-        from rclpy.signals import SignalHandlerOptions
 
-        self._ctx = rclpy.Context()
-        rclpy.init(context=self._ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(f"stop_latency_{os.getpid()}", context=self._ctx)
+        super().__init__("stop_latency", domain_id=domain)
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
         self.twists: list[tuple[float, bool]] = []
@@ -89,16 +86,6 @@ class TwistClock:
                 self._cond.notify_all()
 
         self.node.create_subscription(Twist, topic, on_twist, qos_profile_sensor_data)
-        self._ex = SingleThreadedExecutor(context=self._ctx)
-        self._ex.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self._ex.spin()
-        except Exception:
-            pass
 
     def wait(self, pred, timeout_s: float):
         """The first (t, moving) twist for which ``pred`` holds, waiting up to ``timeout_s``; None on timeout."""
@@ -133,14 +120,6 @@ class TwistClock:
     def moving_now(self, max_age_s: float = 0.15) -> bool:
         with self._lock:
             return bool(self.twists) and self.twists[-1][1] and time.time() - self.twists[-1][0] <= max_age_s
-
-    def close(self) -> None:
-        import rclpy
-
-        self._ex.shutdown(timeout_sec=1.0)
-        self._thread.join(timeout=2.0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self._ctx)
 
 
 def _reader(proc: subprocess.Popen, lines: list[str]) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import time
 
 
 def activetrack(*args: str) -> list[str]:
@@ -22,3 +23,15 @@ def stop(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 15.0
         proc.kill()
         out, _ = proc.communicate()
     return out or ""
+
+
+def wait_for(cond, timeout_s: float, *procs: subprocess.Popen, poll_s: float = 0.05) -> bool:
+    """Poll ``cond()`` until it holds (True), ``timeout_s`` passes or one of ``procs`` exits (False)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if any(p.poll() is not None for p in procs):
+            return False
+        if cond():
+            return True
+        time.sleep(poll_s)
+    return False

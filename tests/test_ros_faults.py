@@ -19,7 +19,9 @@ import time
 from pathlib import Path
 
 import pytest
-from processes import activetrack, stop  # noqa: E402
+from processes import activetrack, stop, wait_for  # noqa: E402
+
+from hsr_bridge.ros.spinning import SpinningNode  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -58,30 +60,14 @@ def _detected(snap) -> bool:
     return snap.target_detected and any(d.label == "target" for d in snap.detections)
 
 
-def _wait_for(cond, timeout_s: float, *procs: subprocess.Popen) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if any(p.poll() is not None for p in procs):
-            return False
-        if cond():
-            return True
-        time.sleep(0.3)
-    return False
-
-
-class _TwistListener:
+class _TwistListener(SpinningNode):
     """Records (wall time, vx, vy, wz) of every Twist on the base's cmd_vel topic, spun in a thread."""
 
     def __init__(self, topic: str) -> None:
-        import rclpy
         from geometry_msgs.msg import Twist
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import qos_profile_sensor_data
-        from rclpy.signals import SignalHandlerOptions
 
-        self._context = rclpy.Context()
-        rclpy.init(context=self._context, domain_id=int(DOMAIN_ID), signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(f"twist_listener_{os.getpid()}", context=self._context)
+        super().__init__("twist_listener", domain_id=int(DOMAIN_ID))
         self.twists: list[tuple[float, float, float, float]] = []
         self._lock = threading.Lock()
 
@@ -90,28 +76,10 @@ class _TwistListener:
                 self.twists.append((time.time(), m.linear.x, m.linear.y, m.angular.z))
 
         self.node.create_subscription(Twist, topic, on_twist, qos_profile_sensor_data)  # as the HSR's base does
-        self._executor = SingleThreadedExecutor(context=self._context)
-        self._executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self._executor.spin()
-        except Exception:  # shutdown while spinning
-            pass
 
     def between(self, t0: float, t1: float) -> list[tuple[float, float, float, float]]:
         with self._lock:
             return [tw for tw in self.twists if t0 <= tw[0] < t1]
-
-    def close(self) -> None:
-        import rclpy
-
-        self._executor.shutdown(timeout_sec=1.0)
-        self._thread.join(timeout=2.0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self._context)
 
 
 def test_agent_stops_reconnects_and_resumes_when_the_fake_hsr_is_killed_and_restarted(tmp_path, monkeypatch):
@@ -144,7 +112,7 @@ def test_agent_stops_reconnects_and_resumes_when_the_fake_hsr_is_killed_and_rest
 
     agent_out = ""
     try:
-        moving = _wait_for(driving_after_tracking, 35.0, agent, fakes[0])
+        moving = wait_for(driving_after_tracking, 35.0, agent, fakes[0])
         kill_wall = time.time()
         assert moving, (f"the agent never drove the base after tracking the first fake: {len(_snapshots(log))} cycles, "
                         f"{sum(map(_detected, _snapshots(log)))} detected, {len(listener.between(0, kill_wall))} twists")
@@ -154,7 +122,7 @@ def test_agent_stops_reconnects_and_resumes_when_the_fake_hsr_is_killed_and_rest
         assert agent.poll() is None, "the agent died while the fake HSR was gone"
         restart_wall = time.time()
         fakes.append(subprocess.Popen(activetrack(*FAKE_ARGS), cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
-        resumed = _wait_for(lambda: sum(_detected(s) for s in _snapshots(log) if s.wall_time > restart_wall) >= DETECTED_CYCLES,
+        resumed = wait_for(lambda: sum(_detected(s) for s in _snapshots(log) if s.wall_time > restart_wall) >= DETECTED_CYCLES,
                             30.0, agent, fakes[1])
         agent_alive = agent.poll() is None
         agent_out = stop(agent)

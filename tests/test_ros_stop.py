@@ -30,7 +30,9 @@ import time
 from pathlib import Path
 
 import pytest
-from processes import activetrack, stop  # noqa: E402
+from processes import activetrack, stop, wait_for  # noqa: E402
+
+from hsr_bridge.ros.spinning import SpinningNode  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -58,21 +60,16 @@ def _moving(tw: Twist4) -> bool:
     return tw[1:] != (0.0, 0.0, 0.0)
 
 
-class _Bus:
+class _Bus(SpinningNode):
     """This process's own rclpy node: records cmd_vel and the fake's truth, publishes Stop / Resume."""
 
     def __init__(self, params) -> None:
-        import rclpy
         from geometry_msgs.msg import Twist
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-        from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import Bool, String
 
+        super().__init__("stop_test_bus", domain_id=int(DOMAIN_ID))
         self._Bool = Bool
-        self._context = rclpy.Context()
-        rclpy.init(context=self._context, domain_id=int(DOMAIN_ID), signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(f"stop_test_bus_{os.getpid()}", context=self._context)
         self._lock = threading.Lock()
         self.twists: list[Twist4] = []
         self.truth: list[tuple[float, dict]] = []
@@ -90,16 +87,6 @@ class _Bus:
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                          durability=DurabilityPolicy.VOLATILE)
         self._stop_pub = self.node.create_publisher(Bool, params.topics.stop, qos)
-        self._executor = SingleThreadedExecutor(context=self._context)
-        self._executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self._executor.spin()
-        except Exception:  # shutdown while spinning
-            pass
 
     def since(self, t0: float) -> list[Twist4]:
         with self._lock:
@@ -116,25 +103,6 @@ class _Bus:
             assert time.monotonic() < deadline, "nobody subscribes to the stop topic"
             time.sleep(0.05)
         self._stop_pub.publish(self._Bool(data=bool(value)))
-
-    def close(self) -> None:
-        import rclpy
-
-        self._executor.shutdown(timeout_sec=1.0)
-        self._thread.join(timeout=2.0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self._context)
-
-
-def _wait_for(cond, timeout_s: float, *procs: subprocess.Popen) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if any(p.poll() is not None for p in procs):
-            return False
-        if cond():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def test_a_stop_is_published_from_the_stop_call_and_the_hold_zeroes_every_twist():
@@ -187,7 +155,7 @@ def _stop_and_hold(bus: _Bus, do_stop, what: str, running, *procs) -> list[Twist
     """Stop, wait for the first zero twist after it, hold HELD_S; returns the twists from that zero on."""
     t_stop = time.time()
     do_stop()
-    got_zero = _wait_for(lambda: any(not _moving(tw) for tw in bus.since(t_stop)), 20.0, *procs)
+    got_zero = wait_for(lambda: any(not _moving(tw) for tw in bus.since(t_stop)), 20.0, *procs)
     assert got_zero, f"{what}: no zero twist after Stop: {bus.since(t_stop)[-5:]}"
     time.sleep(HELD_S)
     assert running(), f"{what}: the thing that drives the base stopped running during the stop"
@@ -199,7 +167,7 @@ def _stop_and_hold(bus: _Bus, do_stop, what: str, running, *procs) -> list[Twist
 def _resume_and_move(bus: _Bus, do_resume, what: str, *procs) -> None:
     t = time.time()
     do_resume()
-    assert _wait_for(lambda: any(map(_moving, bus.since(t))), 30.0, *procs), f"{what}: Resume did not release the base"
+    assert wait_for(lambda: any(map(_moving, bus.since(t))), 30.0, *procs), f"{what}: Resume did not release the base"
 
 
 def test_stop_holds_against_teleop_and_planner_until_resume(tmp_path, monkeypatch):
@@ -244,7 +212,7 @@ def test_stop_holds_against_teleop_and_planner_until_resume(tmp_path, monkeypatc
 
     holder = threading.Thread(target=hold_teleop, daemon=True)
     try:
-        assert _wait_for(lambda: runner.cycles >= 10, 60.0, fake), "no cycles against the fake HSR"
+        assert wait_for(lambda: runner.cycles >= 10, 60.0, fake), "no cycles against the fake HSR"
         # start-up: stopped until an operator resumes, teleop held or not
         assert session.agent.safety.stop_reason == STARTUP_STOP_REASON
         holding.set()
@@ -271,7 +239,7 @@ def test_stop_holds_against_teleop_and_planner_until_resume(tmp_path, monkeypatc
         # the executor drives (forced Search turns the base): Stop from the dashboard, then from the topic
         session.agent.set_override("search")
         t_search = time.time()
-        assert _wait_for(lambda: any(map(_moving, bus.since(t_search + 0.5))), 40.0, fake), "forced Search never turned the base"
+        assert wait_for(lambda: any(map(_moving, bus.since(t_search + 0.5))), 40.0, fake), "forced Search never turned the base"
         for what, do_stop, do_resume in (("dashboard stop, planner driving", dashboard_stop, dashboard_resume),
                                          ("topic stop, planner driving", lambda: bus.publish_stop(True), lambda: bus.publish_stop(False))):
             held = _stop_and_hold(bus, do_stop, what, lambda: cycling(n), fake)
@@ -310,7 +278,7 @@ def test_killed_run_stops_the_base_by_its_timeout_and_a_restart_waits_for_resume
     second_out = ""
     try:
         # --autostart: the first run drives on its own (the occlusion makes it move the base)
-        driving = _wait_for(lambda: bool(bus.since(time.time() - 0.3)) and _moving(bus.since(time.time() - 0.3)[-1]),
+        driving = wait_for(lambda: bool(bus.since(time.time() - 0.3)) and _moving(bus.since(time.time() - 0.3)[-1]),
                             60.0, first, fake)
         if not driving:
             out = stop(first, signal.SIGKILL)
@@ -320,7 +288,7 @@ def test_killed_run_stops_the_base_by_its_timeout_and_a_restart_waits_for_resume
         kill_wall = time.time() + 0.3  # past anything still in flight from the dead run
         assert _moving(bus.twists[-1]), bus.twists[-3:]
         # the fake's base times out: the truth shows the twist it applied and the age of the last cmd_vel
-        assert _wait_for(lambda: sum(1 for d in bus.truth_since(kill_wall) if (d["cmd_age_s"] or 0) > CMD_VEL_TIMEOUT_S) >= 15,
+        assert wait_for(lambda: sum(1 for d in bus.truth_since(kill_wall) if (d["cmd_age_s"] or 0) > CMD_VEL_TIMEOUT_S) >= 15,
                          30.0, fake), "the fake HSR published no truth after the kill"
         truth = bus.truth_since(kill_wall)
         assert all(d["base_twist"] == [0.0, 0.0, 0.0] for d in truth if d["cmd_age_s"] > CMD_VEL_TIMEOUT_S), \
@@ -343,12 +311,12 @@ def test_killed_run_stops_the_base_by_its_timeout_and_a_restart_waits_for_resume
             except ValueError:
                 return []
 
-        assert _wait_for(lambda: len(cycles2()) >= 30, 60.0, second, fake), "the restarted run never cycled"
+        assert wait_for(lambda: len(cycles2()) >= 30, 60.0, second, fake), "the restarted run never cycled"
         assert all(s.stopped and s.command.is_base_zero for s in cycles2())
         assert not any(map(_moving, bus.since(restart_wall))), "the restarted run drove before Resume"
         assert all(d["base_twist"] == [0.0, 0.0, 0.0] for d in bus.truth_since(restart_wall))
         bus.publish_stop(False)
-        assert _wait_for(lambda: any(not s.stopped for s in cycles2()), 30.0, second, fake), "Resume on the topic did not release it"
+        assert wait_for(lambda: any(not s.stopped for s in cycles2()), 30.0, second, fake), "Resume on the topic did not release it"
         second_out = stop(second)
     finally:
         for p in (first, second):

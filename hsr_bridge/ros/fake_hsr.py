@@ -35,6 +35,7 @@ from tracker.config import TrackerConfig
 
 from .decoding import camera_info_k, encode_depth_16uc1, encode_image, quaternion_from_yaw, seconds_to_stamp
 from .params import RosParams, load_params
+from .spinning import spin_quietly
 
 __all__ = ["FakeHSR", "main", "build_parser"]
 
@@ -338,7 +339,7 @@ def main(argv: list[str] | None = None) -> int:
              f"cmd_vel on {params.topics.cmd_vel}, ground truth on {params.topics.ground_truth or '/activetrack/fake_hsr/ground_truth'}")
     executor = SingleThreadedExecutor()
     executor.add_node(fake.node)
-    spinner = threading.Thread(target=_spin_quietly, args=(executor,), name="fake-hsr-spin", daemon=True)
+    spinner = threading.Thread(target=spin_quietly, args=(executor,), name="fake-hsr-spin", daemon=True)
     spinner.start()
     deadline = None if args.duration is None else time.monotonic() + args.duration
 
@@ -363,13 +364,6 @@ def main(argv: list[str] | None = None) -> int:
             rclpy.shutdown()
     print(f"activetrack fake-hsr: done: {fake.counts}", file=sys.stderr, flush=True)
     return 0
-
-
-def _spin_quietly(executor: Any) -> None:
-    try:
-        executor.spin()
-    except Exception:  # shutdown while spinning
-        pass
 
 
 if __name__ == "__main__":  # pragma: no cover
