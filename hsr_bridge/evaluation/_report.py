@@ -18,6 +18,7 @@ import json
 import math
 import time
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -213,8 +214,9 @@ def _paper_lines() -> list[str]:
 
 
 def write_report(results: list[TrialResult], out: Path, *, command: str, preset_name: str,
-                 headers: list[SweepHeader], wall_s: float | None = None) -> Path:
-    """Write report.md, trials.csv, trials.json and the figures into ``out``."""
+                 headers: list[SweepHeader], wall_s: float | None = None, sections: Sequence[list[str]] = ()) -> Path:
+    """Write report.md, trials.csv, trials.json and the figures into ``out``; ``sections`` (markdown lines
+    each) go after the comparisons."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     scenarios = list(dict.fromkeys(r.scenario for r in results))
@@ -237,7 +239,7 @@ def write_report(results: list[TrialResult], out: Path, *, command: str, preset_
         f"Produced by `{command}` (preset `{preset_name}`), {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.",
         "",
         f"- code: commit {', '.join(commits) if commits else 'unknown'}" + (" (built over several commits)" if len(commits) > 1 else ""),
-        f"- configuration hash: {h.config_hash if h else 'unknown'}; sensing profile: {h.sensing if h else 'unknown'}; "
+        f"- configuration hash: {', '.join(dict.fromkeys(x.config_hash for x in headers)) if h else 'unknown'}; sensing profile: {h.sensing if h else 'unknown'}; "
         f"planner budget: {h.budget if h else 'unknown'}" + (" (a fixed trial count per decision: rows do not depend on the machine)"
                                                               if h and h.budget == 'trials' else ""),
         f"- trials: {len(results)}; simulated {total_sim:.0f} s in {total_wall:.0f} s of trial wall time "
@@ -262,6 +264,8 @@ def write_report(results: list[TrialResult], out: Path, *, command: str, preset_
         lines.append("")
     lines += _primary_lines(results)
     lines += _exploratory_lines(results, scenarios, methods)
+    for section in sections:
+        lines += section
     lines += _paper_lines()
     lines += ["![time analysis](time_analysis.png)", "", "![success ratio by action](success_by_action.png)", ""]
     (out / "report.md").write_text("\n".join(lines))
