@@ -29,10 +29,13 @@ class Browser:
     """A connected browser: an id, its notifications, and its own (client-specific) GUI."""
 
     _next = 100
+    connected: dict[int, "Browser"] = {}
+    """The doubles connected now, by id: the ``server`` fixture's ``get_clients`` lists them."""
 
     def __init__(self, server: viser.ViserServer | None = None) -> None:
         Browser._next += 1
         self.client_id = Browser._next
+        Browser.connected[self.client_id] = self
         self.notifications: list[tuple[str, str]] = []
         self._server = server
         self.fields: dict[str, object] = {}
@@ -82,7 +85,10 @@ def browser_clicks(button, client) -> None:
 @pytest.fixture
 def server():
     srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    real = srv.get_clients
+    srv.get_clients = lambda: {**real(), **Browser.connected}  # the doubles count as connected browsers
     yield srv
+    Browser.connected.clear()
     srv.stop()
 
 
@@ -170,6 +176,17 @@ def test_stop_works_for_everyone_resume_needs_the_token(locked):
     assert not runner.cycle().stopped
     kinds = [e.kind for e in agent.operator_log]
     assert kinds.count("stop") == 1 and kinds.count("resume") == 1
+
+
+def test_a_browser_that_left_while_its_fields_were_built_leaves_nothing_behind(locked, server):
+    dash, _, _ = locked
+    c = dash.controls
+    stays, gone = Browser(server), Browser(server)
+    del Browser.connected[gone.client_id]
+    c._forget_client(gone)                    # viser ran its disconnect callback first ...
+    for b in (stays, gone):
+        c._add_token_field(b)                 # ... then its connect callback finished
+    assert set(c._access_lines) == {stays.client_id}
 
 
 def test_the_right_token_authorizes_that_browser_only(locked, server):

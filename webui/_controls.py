@@ -207,11 +207,15 @@ class ControlsView:
                                     hint="Viewers see everything; enter the token to operate. STOP works for everyone.")
         self._access_lines[key] = client.gui.add_markdown(_ACCESS_TEXT[key in self._authorized], order=-1.0)
         field.on_update(lambda e: self.enter_token(client, field.value))
+        if key not in {_client_key(c) for c in self._server.get_clients().values()}:
+            self._forget_client(client)  # it left while its fields were built, after its disconnect callback ran
 
     def _forget_client(self, client: Any) -> None:
         key = _client_key(client)
         self._authorized.discard(key)
         self._access_lines.pop(key, None)
+        for refusal in [r for r in self._last_refusal if r[0] == key]:
+            del self._last_refusal[refusal]
 
     def _permit(self, client: Any, what: str, *, quiet_s: float = 0.0) -> bool:
         """The check every control callback makes; a refused client gets a read-only notification
