@@ -1,4 +1,4 @@
-"""Server-side cost of the live dashboard per agent cycle, at 2,000 particles, against the cycle period,
+"""Server-side cost of the live dashboard per agent cycle, at 2,000 particles (``--particles``), against the cycle period,
 for 1, 5, 10... connected viewers, and the marginal cost of each added viewer.
 
     python bench/dashboard.py [--cycles 100] [--scenario occlusion] [--clients 1 5 10] [--method despot]
@@ -299,6 +299,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="connected viewers, one measurement per count (e.g. 1 5 10)")
     p.add_argument("--method", default=None)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--particles", type=int, default=None,
+                   help="particles of the filter (default: the configuration's, 2,000; issue 16 asks for 5,000)")
     args = p.parse_args(argv)
     counts = sorted(set(args.clients))
 
@@ -310,6 +312,8 @@ def main(argv: list[str] | None = None) -> int:
     from webui.dashboard import Dashboard
 
     config = TrackerConfig()
+    if args.particles is not None:
+        config = config.replace(particles__num_particles=args.particles, particles__ess_threshold=args.particles / 2)
     scen = load_scenario(args.scenario)
     world = load_world(scen.world)
     sim = SimulatedHSR(world, scen, config, seed=args.seed, render_rgb=True)
