@@ -23,9 +23,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
     parser.add_argument("--sensing", choices=PROFILE_NAMES, default=PROFILE_NAMES[0],
                         help="simulated sensing: realistic or ideal (the filter's own sensor model)")
-    add_context_option(parser)
+    add_context_option(parser, compare=True)
     args = parser.parse_args(argv)
-    config = apply_context_option(TrackerConfig.load(args.config) if args.config else TrackerConfig(), args.context)
+    config = apply_context_option(TrackerConfig.load(args.config) if args.config else TrackerConfig(), args.context,
+                                  compare=args.compare_context)
     r = run_trial(args.scenario, args.method, args.seed, config=config, duration_s=args.duration, sensing=args.sensing)
     if args.json:
         print(json.dumps({"scenario": r.scenario, "method": r.method, "seed": r.seed, **r.metrics, "loss_events": r.events}, indent=1))

@@ -6,6 +6,7 @@ The agent and runner are the real ones; the robot is a small scripted double of 
 
 from __future__ import annotations
 
+import re
 import time
 from dataclasses import dataclass, replace
 
@@ -22,7 +23,7 @@ from tracker.snapshot import Snapshot
 from tracker.types import (Action, CameraIntrinsics, Command, Detection, Frame, RobotConfiguration, SphereOccluder,
                            WorldMap)
 from webui._controls import ray_floor_point
-from webui._panels import belief_html, draw_camera_image
+from webui._panels import CONTEXT_NAMES, belief_html, draw_camera_image
 from webui._scene import DETECTION_COLORS, SCENE_COLORS, UTILITY_ANCHORS, colormap, utility_colors, weight_colors
 from webui.dashboard import Dashboard, cycle_record
 
@@ -139,6 +140,47 @@ def test_belief_bars_mark_the_argmax_with_bar_widths():
     assert text.count("ctx-argmax") == 1
     assert 'ctx-row ctx-argmax" data-context="Occluded"' in text
     assert "width:60.0%" in text and "width:20.0%" in text
+
+
+def _bar_values(text: str) -> dict[tuple[str, str], float]:
+    """(estimator, context) -> the probability written in that cell of the side-by-side belief bars."""
+    cells = re.findall(r'class="ctx-cell[^"]*" data-estimator="(\w+)" data-role="\w+" data-context="(\w+)".*?'
+                       r'class="ctx-p">([0-9.]+)<', text)
+    return {(e, c): float(p) for e, c, p in cells}
+
+
+def test_belief_bars_show_the_compared_estimator_beside_the_deciding_one():
+    deciding, shadow = np.array([0.1, 0.6, 0.2, 0.1]), np.array([0.7, 0.05, 0.2, 0.05])
+    text = belief_html(deciding, "bayes", shadow=shadow, shadow_estimator="learned")
+    values = _bar_values(text)
+    assert values == {**{("bayes", c): float(f"{p:.2f}") for c, p in zip(CONTEXT_NAMES, deciding)},
+                      **{("learned", c): float(f"{p:.2f}") for c, p in zip(CONTEXT_NAMES, shadow)}}
+    # each set headed by its estimator, the running one marked as deciding
+    assert re.search(r'data-estimator="bayes" data-role="deciding"><b>naive Bayes[^<]*</b><br>[^\n]*?deciding', text)
+    assert re.search(r'data-estimator="learned" data-role="shadow"><b>learned GRU</b><br>[^\n]*?shadow', text)
+    assert text.count('data-role="deciding"') == 5 and text.count('data-role="shadow"') == 5  # header + 4 bars
+    # each set's own argmax, with its bar widths
+    assert 'ctx-cell ctx-argmax" data-estimator="bayes" data-role="deciding" data-context="Occluded"' in text
+    assert 'ctx-cell ctx-argmax" data-estimator="learned" data-role="shadow" data-context="Visible"' in text
+    assert text.count("ctx-argmax") == 2 and "width:70.0%" in text and "width:60.0%" in text
+    # no comparison: the single set, as before
+    assert "context-compare" not in belief_html(deciding, "bayes") and "ctx-cell" not in belief_html(deciding, "bayes")
+
+
+def test_the_belief_panel_shows_both_sets_only_when_the_snapshot_carries_a_comparison(server):
+    dash = Dashboard(server, None, config=TrackerConfig().replace(context__estimator="learned"), world_map=WORLD,
+                     mode="replay")
+    dash.render(make_snapshot(shadow_context_belief=np.array([0.2, 0.5, 0.2, 0.1]), shadow_context_estimator="bayes"),
+                None, None, force=True)
+    text = dash.panels.belief.content
+    assert "context-compare" in text and 'data-estimator="learned" data-role="deciding"' in text
+    values = _bar_values(text)
+    assert values[("learned", "Visible")] == 0.7 and values[("bayes", "Occluded")] == 0.5
+    assert "Re-locates the target" in text  # the planner's models stay under the bars
+    dash.render(make_snapshot(), None, None, force=True)
+    text = dash.panels.belief.content
+    assert "context-compare" not in text and "(learned GRU)" in text and 'ctx-row ctx-argmax" data-context="Visible"' in text
+    dash.close()
 
 
 def test_camera_image_draws_detection_boxes_scaled_up():

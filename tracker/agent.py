@@ -7,7 +7,8 @@ module that owns its state:
    the sighting history, the person who took the target (:mod:`tracker.people`) and the
    persistent occlusion evidence;
 2. the context belief b(s) (:mod:`tracker.context`, eq. 22-23; transitions only when an action
-   completes, eq. 27);
+   completes, eq. 27), and with ``context.compare`` the other estimator beside it, for display only
+   (:class:`~tracker.context_learned.ShadowContext`);
 3. the particles (:mod:`tracker.particles`): prediction with the context-conditioned mixture
    (eq. 3-6, 35-37), then the FOV-cone, occlusion-aware update (eq. 13);
 4. the decision (:mod:`tracker.decision`) when the running action completes or the most likely
@@ -31,7 +32,7 @@ import numpy as np
 from .action_models import TakenTargetBelief
 from .config import TrackerConfig
 from .context import ContextBelief
-from .context_learned import agent_signals, make_context_belief
+from .context_learned import ShadowContext, agent_signals, make_context_belief, make_shadow_context
 from .decision import DecisionInput, Method, method_spec, motion_belief
 from .executors import Executor, ExecutorInput, make_executor
 from .features import DetectionGate, FeatureExtractor, Features, OcclusionEvidence, Sightings
@@ -64,6 +65,8 @@ class TrackerAgent:
 
     Raises:
         ValueError: an unknown method, or an oracle method without ``context_truth``.
+        ContextModelError: the learned context belief is chosen or compared (``context.estimator``,
+            ``context.compare``) and torch or a usable model file is missing.
     """
 
     def __init__(
@@ -104,6 +107,8 @@ class TrackerAgent:
         # Bayes (eq. 22-23), learned (a GRU; torch loaded only then) or the oracle's: cfg.context.estimator.
         self.context: ContextBelief = make_context_belief(cfg, truth=self._context_truth,
                                                           signals=lambda: agent_signals(self))
+        # context.compare: the other estimator on the same inputs, for the snapshot only (never read back).
+        self.shadow_context: ShadowContext | None = make_shadow_context(cfg, signals=lambda: agent_signals(self))
         self.views = ViewPlanner(cfg, self.world, self._rng)
         self.filter: ParticleFilter | None = None
         self._last_t: float | None = None
@@ -170,6 +175,8 @@ class TrackerAgent:
             self._failed = False
             self.sightings.restart_clock(self._last_t)
             self.context.reset()
+            if self.shadow_context is not None:
+                self.shadow_context.reset()
             self._action = None
 
     # ------------------------------------------------------------ the cycle
@@ -215,8 +222,13 @@ class TrackerAgent:
         target_distance = None
         if features.target_point is not None:
             target_distance = float(np.linalg.norm(np.asarray(features.target_point) - pose[:3, 3]))
-        self.context.step(theta, self._action, completed, target_distance=target_distance,
-                          in_view=None if features.target else float(np.clip(in_view, cfg.context.min_in_view, 1.0)))
+        in_view_share_m = None if features.target else float(np.clip(in_view, cfg.context.min_in_view, 1.0))
+        self.context.step(theta, self._action, completed, target_distance=target_distance, in_view=in_view_share_m)
+        shadow = self.shadow_context
+        if shadow is not None:  # after the deciding belief, on the same inputs; its faults only make a note
+            note = shadow.step(theta, self._action, completed, target_distance=target_distance, in_view=in_view_share_m)
+            if note:
+                events.append(note)
 
         # 3. particles: predict with the context mixture (eq. 3-6), update with eq. 13.
         self.velocity.update(features.target_point, frame.t, dt, seen=features.target)
@@ -242,6 +254,8 @@ class TrackerAgent:
             events.append(f"target not found for {cfg.context.irrecoverable_timeout_s:.0f} s: Irrecoverable, stopping")
         if self._failed:
             self.context.declare(Context.IRRECOVERABLE)
+            if shadow is not None:
+                shadow.declare(Context.IRRECOVERABLE)
 
         # 4. decision, 5. executor -> command -> safety.
         command = self._act(frame, q, features, estimate, scene.all, taker, passersby, completed, events)
@@ -269,6 +283,8 @@ class TrackerAgent:
             events=tuple(events),
             taker=taker.copy(),
             relocation=self.policy.explanation[0].copy(),
+            shadow_context_belief=None if shadow is None else shadow.belief,
+            shadow_context_estimator=None if shadow is None or shadow.context is None else shadow.estimator,
         )
         self.last_snapshot = snap
         return snap

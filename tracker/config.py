@@ -248,6 +248,11 @@ class ContextConfig(_Section):
     """Which context belief the agent runs: ``bayes``, the naive-Bayes recursion of eq. 22-23 (the
     paper's); ``learned``, the recurrent network of :mod:`tracker.context_learned` (the paper's
     future work; needs the ``learn`` extra, torch, and the model assets/models/context_gru.pt)."""
+    compare: bool = False
+    """Also run the other estimator (learned beside bayes, bayes beside learned) on the same inputs,
+    for display only: its belief goes into each snapshot and the dashboard shows it beside the
+    deciding one, but it never changes the agent's particles, belief or decisions. One of the two
+    is the learned belief, so this needs what ``estimator = "learned"`` needs (torch, the model)."""
 
     def _check(self, key: str) -> None:
         # The field checks have run: every table is a tuple of tuples of finite numbers.

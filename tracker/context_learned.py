@@ -20,6 +20,10 @@ specification, :data:`FEATURE_VERSION`, the hash of the configuration sections i
 on (:func:`config_hash`) and the scenario left out of its training; :func:`load_context_model`
 refuses a missing, corrupt or mismatched file with one line (:class:`ContextModelError`), never a
 silent fall-back to Bayes.
+
+With ``context.compare`` the agent also runs the other estimator on the same inputs, for display
+only (:class:`ShadowContext`): the dashboard shows both beliefs side by side, the deciding one
+marked.
 """
 
 from __future__ import annotations
@@ -55,6 +59,10 @@ __all__ = [
     "build_gru",
     "require_torch",
     "make_context_belief",
+    "ESTIMATORS",
+    "other_estimator",
+    "ShadowContext",
+    "make_shadow_context",
     "add_context_option",
     "apply_context_option",
 ]
@@ -122,9 +130,11 @@ def agent_signals(agent: Any) -> ContextSignals:
 
 def config_hash(config: TrackerConfig) -> str:
     """Hash of the configuration the inputs depend on: the context section (its choice of estimator
-    aside) and the sensor section, which make the Bayes posterior and the distance feature."""
+    and the comparison aside) and the sensor section, which make the Bayes posterior and the distance
+    feature."""
     ctx = config.context.to_dict()
     ctx.pop("estimator", None)
+    ctx.pop("compare", None)
     text = json.dumps({"context": ctx, "sensor": config.sensor.to_dict()}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -342,33 +352,127 @@ class LearnedContext:
         return self._belief.copy()
 
 
+ESTIMATORS: tuple[str, ...] = ("bayes", "learned")
+"""The context estimators by name (``context.estimator``)."""
+
+
+def other_estimator(estimator: str) -> str:
+    """The estimator that is not ``estimator``: the one ``context.compare`` runs beside it."""
+    return ESTIMATORS[1 - ESTIMATORS.index(estimator)]
+
+
 def make_context_belief(config: TrackerConfig, *, truth: Callable[[], Context] | None,
-                        signals: Callable[[], ContextSignals]) -> ContextBelief:
-    """The agent's context belief: the oracle's when ``truth`` is given, else ``config.context.estimator``'s.
+                        signals: Callable[[], ContextSignals], estimator: str | None = None) -> ContextBelief:
+    """The agent's context belief: the oracle's when ``truth`` is given, else ``estimator``'s.
+
+    Args:
+        config: the tracker configuration.
+        truth: the true context of the frame being processed (an oracle method), or None.
+        signals: the agent's per-cycle :class:`ContextSignals` (the learned belief reads them).
+        estimator: ``bayes`` or ``learned``; default ``config.context.estimator``.
 
     Raises:
         ContextModelError: ``learned`` without torch, or without a usable model file.
     """
     if truth is not None:
         return OracleContext(truth)
-    if config.context.estimator == "learned":
+    if (estimator or config.context.estimator) == "learned":
         return LearnedContext(_cached_model(config), config, signals)
     return ContextEstimator(config.context, config.sensor)
 
 
+class ShadowContext:
+    """The other estimator, run each cycle on the deciding belief's inputs for display only (``context.compare``).
+
+    The agent steps it right after its own belief with the same features, action, distance and
+    in-view share (and the same :class:`ContextSignals`), and declares and resets it with it, so that
+    its b(s) is what that estimator makes of this run. Nothing the agent decides reads it: its belief
+    goes into the snapshot only. A fault in it switches it off with a note; it never stops the cycle.
+
+    Args:
+        estimator: its name, ``bayes`` or ``learned``.
+        context: the estimator itself.
+
+    Attributes:
+        estimator: its name.
+        context: the estimator; None once a fault has switched it off.
+    """
+
+    def __init__(self, estimator: str, context: ContextBelief) -> None:
+        self.estimator = estimator
+        self.context: ContextBelief | None = context
+
+    @property
+    def belief(self) -> np.ndarray | None:
+        """A copy of its b(s), or None once switched off."""
+        return None if self.context is None else self.context.belief.copy()
+
+    def step(self, theta, action: Action | None, completed: bool, target_distance: float | None = None,
+             in_view: float | None = None) -> str | None:
+        """Advance one frame; returns a note for the cycle's events if it failed (and is now off), else None."""
+        if self.context is None:
+            return None
+        try:
+            self.context.step(theta, action, completed, target_distance=target_distance, in_view=in_view)
+        except Exception as err:  # noqa: BLE001 - display only: a fault must not reach the cycle
+            self.context = None
+            return f"context comparison ({self.estimator}) stopped: {type(err).__name__}: {err}"
+        return None
+
+    def declare(self, context: Context) -> None:
+        if self.context is not None:
+            self.context.declare(context)
+
+    def reset(self) -> None:
+        if self.context is not None:
+            self.context.reset()
+
+
+def make_shadow_context(config: TrackerConfig, *, signals: Callable[[], ContextSignals]) -> ShadowContext | None:
+    """The estimator ``context.compare`` runs beside ``context.estimator`` (None when the comparison is off).
+
+    Raises:
+        ContextModelError: the comparison needs the learned belief, and torch or a usable model file is missing.
+    """
+    if not config.context.compare:
+        return None
+    name = other_estimator(config.context.estimator)
+    return ShadowContext(name, make_context_belief(config, truth=None, signals=signals, estimator=name))
+
+
 # ------------------------------------------------------------------ command-line options
-def add_context_option(parser: argparse.ArgumentParser) -> None:
-    """``--context bayes|learned`` (default: the configuration's ``context.estimator``)."""
-    parser.add_argument("--context", choices=("bayes", "learned"), default=None,
+def add_context_option(parser: argparse.ArgumentParser, *, compare: bool = False) -> None:
+    """``--context bayes|learned`` (default: the configuration's ``context.estimator``); with ``compare``,
+    ``--compare-context`` too (``context.compare``)."""
+    parser.add_argument("--context", choices=ESTIMATORS, default=None,
                         help="context belief: the naive-Bayes filter of eq. 22-23 or the learned GRU "
                              "(default: the config's context.estimator, bayes)")
+    if compare:
+        parser.add_argument("--compare-context", action="store_true",
+                            help="also run the other context estimator, for display only: the dashboard shows both "
+                                 "beliefs side by side (context.compare; needs what --context learned needs)")
 
 
-def apply_context_option(config: TrackerConfig, choice: str | None) -> TrackerConfig:
-    """``config`` with ``--context`` applied; a learned estimator is loaded now, so that a missing torch or
-    a bad model file stops the command before it starts (:class:`ContextModelError`)."""
+def apply_context_option(config: TrackerConfig, choice: str | None, *, compare: bool = False) -> TrackerConfig:
+    """``config`` with ``--context`` (and ``--compare-context``, ``compare``) applied.
+
+    A learned estimator, deciding or compared, is loaded now, so that a missing torch or a bad model
+    file stops the command before it starts.
+
+    Raises:
+        ContextModelError: the learned belief is needed and cannot be loaded (one line, naming the
+            comparison when only the comparison needs it).
+    """
     if choice is not None and choice != config.context.estimator:
         config = config.replace(context__estimator=choice)
+    if compare and not config.context.compare:
+        config = config.replace(context__compare=True)
     if config.context.estimator == "learned":
         _cached_model(config)
+    elif config.context.compare:
+        try:
+            _cached_model(config)
+        except ContextModelError as err:
+            raise ContextModelError(f"context comparison (--compare-context, context.compare) runs the learned "
+                                    f"estimator too: {err}") from None
     return config

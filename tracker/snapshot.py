@@ -45,6 +45,10 @@ class Snapshot:
             :class:`~tracker.types.Action` (Track, Search, ActiveMove): the probability that the
             action re-locates the target and its expected duration in seconds
             (:mod:`tracker.action_models`); NaN for a method that computes none.
+        shadow_context_belief: (4,) b(s) of the other context estimator, run beside the deciding one
+            for display only (``context.compare``; :class:`~tracker.context_learned.ShadowContext`),
+            or None when there is no comparison.
+        shadow_context_estimator: that estimator's name (``bayes`` or ``learned``), or None.
     """
 
     t: float
@@ -69,3 +73,5 @@ class Snapshot:
     events: tuple[str, ...] = field(default_factory=tuple)
     taker: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     relocation: np.ndarray = field(default_factory=lambda: np.full((3, 2), np.nan))
+    shadow_context_belief: np.ndarray | None = None
+    shadow_context_estimator: str | None = None

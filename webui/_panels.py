@@ -28,7 +28,7 @@ from tracker.types import Action, Frame
 from ._scene import DETECTION_COLORS
 
 __all__ = ["PanelOptions", "PanelsView", "CONTEXT_NAMES", "ACTION_NAMES", "THETA_NAMES", "belief_html",
-           "relocation_html", "relocation_text", "draw_camera_image", "metrics_markdown", "NO_IMAGE_TEXT"]
+           "compare_belief_html", "relocation_html", "relocation_text", "draw_camera_image", "metrics_markdown", "NO_IMAGE_TEXT"]
 
 ACTION_NAMES = {Action.TRACK: "Track", Action.SEARCH: "Search", Action.ACTIVE_MOVE: "ActiveMove"}
 THETA_NAMES = ("target", "overlap", "depth_drop", "human")  # eq. 31: (theta_Target, theta_OR, theta_Depth, theta_Human)
@@ -62,28 +62,82 @@ ESTIMATOR_LABELS = {"bayes": "naive Bayes, eq. 22-23", "learned": "learned GRU"}
 """How the belief bars name the context estimator that runs (``context.estimator``)."""
 
 
-def belief_html(belief: np.ndarray, estimator: str | None = None) -> str:
+def _belief_values(belief: np.ndarray) -> tuple[list[float], int]:
+    """The four probabilities (NaN and missing entries as 0) and the argmax (-1 unless there are four)."""
+    b = np.nan_to_num(np.asarray(belief, dtype=np.float64).ravel(), nan=0.0)
+    return [float(b[i]) if i < b.size else 0.0 for i in range(len(CONTEXT_NAMES))], int(np.argmax(b)) if b.size == 4 else -1
+
+
+def _bar(p: float, i: int, width_px: int) -> str:
+    """One bar of ``width_px`` filled to ``p`` in context ``i``'s colour."""
+    return (f'<span style="display:inline-block;width:{width_px}px;height:10px;background:#e9ecef;vertical-align:middle">'
+            f'<span style="display:block;height:10px;width:{100 * min(max(p, 0.0), 1.0):.1f}%;background:{CONTEXT_COLORS[i]}"></span></span>')
+
+
+def belief_html(belief: np.ndarray, estimator: str | None = None, *, shadow: np.ndarray | None = None,
+                shadow_estimator: str | None = None) -> str:
     """Four horizontal bars for b(s) over (V, O, D, I); the argmax row is highlighted and marked.
 
-    ``estimator`` (``context.estimator``), when given, is named in the title."""
-    b = np.nan_to_num(np.asarray(belief, dtype=np.float64).ravel(), nan=0.0)
-    top = int(np.argmax(b)) if b.size == 4 else -1
+    Args:
+        belief: the deciding belief, ``Snapshot.context_belief``.
+        estimator: its estimator (``context.estimator``), named in the title when given.
+        shadow: the other estimator's belief (``Snapshot.shadow_context_belief``, ``context.compare``):
+            when given, both bar sets are drawn side by side, each headed by its estimator, the first
+            marked as the one deciding (:func:`compare_belief_html`).
+        shadow_estimator: the other estimator's name (``Snapshot.shadow_context_estimator``).
+    """
+    if shadow is not None:
+        return compare_belief_html(belief, shadow, estimator=estimator, shadow_estimator=shadow_estimator)
+    values, top = _belief_values(belief)
     rows = []
     for i, name in enumerate(CONTEXT_NAMES):
-        p = float(b[i]) if i < b.size else 0.0
+        p = values[i]
         is_top = i == top
         style = "font-weight:700;background:#fff3bf;" if is_top else "opacity:0.75;"
         mark = " &#9664; argmax" if is_top else ""
         rows.append(
             f'<div class="ctx-row{" ctx-argmax" if is_top else ""}" data-context="{name}" style="{style}padding:1px 4px;">'
             f'<span style="display:inline-block;width:104px">{name}</span>'
-            f'<span style="display:inline-block;width:100px;height:10px;background:#e9ecef;vertical-align:middle">'
-            f'<span style="display:block;height:10px;width:{100 * min(max(p, 0.0), 1.0):.1f}%;background:{CONTEXT_COLORS[i]}"></span></span>'
+            f'{_bar(p, i, 100)}'
             f' <span class="ctx-p">{p:.2f}</span>{mark}</div>'
         )
     which = "" if estimator is None else f' <span class="ctx-estimator">({ESTIMATOR_LABELS.get(estimator, estimator)})</span>'
     return (f'<div class="context-belief" style="padding:0 {_PAD}"><b>Context belief b(s)</b>{which}' + "".join(rows)
             + "</div>")
+
+
+def compare_belief_html(belief: np.ndarray, shadow: np.ndarray, *, estimator: str | None = None,
+                        shadow_estimator: str | None = None) -> str:
+    """The deciding belief and the compared one (``context.compare``) as two bar sets side by side.
+
+    One row per context (its name once, then a bar and the probability in each set); each set is
+    headed by its estimator, the deciding one marked so, the other ``shadow (display only)``; each
+    set's argmax cell is highlighted and marked. A cell carries ``data-estimator`` (the set's
+    estimator, or ``deciding``/``shadow`` when unnamed), ``data-role`` and ``data-context``.
+    """
+    sets = [(belief, estimator, "deciding"), (shadow, shadow_estimator, "shadow")]
+    header = ['<span></span>']
+    columns = []
+    for values, name, role in sets:
+        label = html.escape(ESTIMATOR_LABELS.get(name, name) if name else role)
+        key = html.escape(name or role)
+        what = ('<span style="color:#2f9e44">&#10003; deciding</span>' if role == "deciding"
+                else '<span style="color:#666">shadow (display only)</span>')
+        header.append(f'<span class="ctx-estimator" data-estimator="{key}" data-role="{role}"><b>{label}</b><br>{what}</span>')
+        columns.append((key, role, *_belief_values(values)))
+    cells = []
+    for i, name in enumerate(CONTEXT_NAMES):
+        cells.append(f'<span class="ctx-name" data-context="{name}">{name}</span>')
+        for key, role, values, top in columns:
+            is_top = i == top
+            style = "font-weight:700;background:#fff3bf;" if is_top else "opacity:0.75;"
+            cells.append(
+                f'<span class="ctx-cell{" ctx-argmax" if is_top else ""}" data-estimator="{key}" data-role="{role}" '
+                f'data-context="{name}" style="{style}padding:1px 2px;white-space:nowrap">'
+                f'{_bar(values[i], i, 56)} <span class="ctx-p">{values[i]:.2f}</span>{" &#9664;" if is_top else ""}</span>')
+    return (f'<div class="context-belief context-compare" style="padding:0 {_PAD}"><b>Context belief b(s)</b>'
+            '<div style="display:grid;grid-template-columns:auto 1fr 1fr;gap:1px 6px;align-items:center">'
+            + "".join(header + cells) + "</div></div>")
 
 
 def relocation_text(relocation: np.ndarray, action: Action) -> str:
@@ -327,7 +381,8 @@ class PanelsView:
                metrics_text: str | None = None, render_cost_s: float | None = None) -> None:
         """Refresh the panels; the heavier ones at most at their configured periods."""
         self.action.content = action_html(snapshot)
-        self.belief.content = belief_html(snapshot.context_belief, self._estimator) + relocation_html(snapshot.relocation)
+        self.belief.content = belief_html(snapshot.context_belief, self._estimator, shadow=snapshot.shadow_context_belief,
+                                          shadow_estimator=snapshot.shadow_context_estimator) + relocation_html(snapshot.relocation)
         self.theta.content = theta_html(snapshot.theta)
         if force or now - self._last_image >= self._opt.image_period_s:
             self._last_image = now
