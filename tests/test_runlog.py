@@ -395,3 +395,148 @@ def test_replay_says_a_log_is_truncated(tmp_path):
     notes = replay_notes(run)
     assert run.truncated and len(notes) == 1 and notes[0].startswith("the run log is truncated")
     assert f"it plays the {len(run.snapshots)} cycles before the tear" in notes[0]
+
+
+# ---------------------------------------------------------------------------------------- rotation
+def _write(path: Path, snaps, truths, options: RunLogOptions | None = None, *, flush_each: bool = False) -> RunLogWriter:
+    with RunLogWriter(path, config=TrackerConfig(), metadata={"scenario": "occlusion"}, options=options) as w:
+        for k, (s, g) in enumerate(zip(snaps, truths)):
+            w.write_cycle(s, make_frame(s), g)
+            if k % 7 == 3:
+                w.write_operator_event(s.t, "marker", f"m{k}")
+            if flush_each:
+                w.flush()
+    return w
+
+
+def _cycles(n: int, seed: int = 11):
+    rng = np.random.default_rng(seed)
+    truth = np.array([2.0, 1.0, 0.8])
+    seen, lost = [0.97, 0.01, 0.01, 0.01], [0.1, 0.05, 0.8, 0.05]   # a loss every 3 s, re-located 1 s later
+    snaps = [make_snapshot(k, rng, detected=k % 30 < 20, belief=seen if k % 30 < 20 else lost, action=Action.SEARCH,
+                           estimate=truth + (0.05 if k % 30 < 20 else 2.0)) for k in range(n)]
+    truths = [{"target_position": truth, "target_visible": k % 30 < 20} for k in range(n)]
+    return snaps, truths
+
+
+def _same_records(a, b, *, ignore: tuple[str, ...] = ()) -> bool:
+    """Record lists equal field by field (arrays by value, NaN equal to NaN), but for the fields in ``ignore``."""
+    import dataclasses
+
+    def same(x, y) -> bool:
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            return np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
+        if isinstance(x, tuple) and isinstance(y, tuple):
+            return len(x) == len(y) and all(same(u, v) for u, v in zip(x, y))
+        return x == y
+
+    return len(a) == len(b) and all(
+        same(getattr(r, f.name), getattr(q, f.name)) for r, q in zip(a, b) for f in dataclasses.fields(r) if f.name not in ignore)
+
+
+def test_a_rotated_log_reads_as_the_same_run_as_an_unrotated_one(tmp_path, capsys):
+    """The same 95 cycles (0.1 s apart) with and without rotation at 2 s of log time: 5 parts, each a complete MCAP
+    file of its own, which read_run, `activetrack metrics` and the replay read as one run, record for record."""
+    from hsr_bridge.runlog import metrics_of_run, part_path, run_parts
+    from webui.replay import load_cycles, replay_notes
+
+    snaps, truths = _cycles(95)
+    _write(tmp_path / "flat.mcap", snaps, truths, RunLogOptions(part_max_s=0, part_max_bytes=0))
+    w = _write(tmp_path / "run.mcap", snaps, truths, RunLogOptions(part_max_s=2.0))
+    names = ["run.mcap", "run.001.mcap", "run.002.mcap", "run.003.mcap", "run.004.mcap"]
+    assert [p.name for p in w.parts] == names == [p.name for p in run_parts(tmp_path / "run.mcap")]
+    assert part_path(tmp_path / "run.mcap", 3) == tmp_path / "run.003.mcap"
+    flat, rotated = read_run(tmp_path / "flat.mcap"), read_run(tmp_path / "run.mcap")
+    assert [p.name for p in rotated.parts] == names and flat.parts == [tmp_path / "flat.mcap"]
+    assert not rotated.truncated and rotated.notes == [] and replay_notes(rotated) == replay_notes(flat)
+    assert [s.cycle for s in rotated.snapshots] == list(range(95))
+    assert _same_records(rotated.snapshots, flat.snapshots, ignore=("wall_time",))   # the time of writing differs
+    assert _same_records(rotated.frames, flat.frames) and _same_records(rotated.ground_truth, flat.ground_truth)
+    assert [(e.t, e.kind, e.detail) for e in rotated.operator_events] == [(e.t, e.kind, e.detail) for e in flat.operator_events]
+    assert records_for_metrics(rotated) == records_for_metrics(flat)
+    assert metrics_of_run(rotated) == metrics_of_run(flat)
+    assert len(load_cycles(rotated)) == 95
+    # Each part stands alone: a complete file (not truncated) with the run's metadata, its number and run_id.
+    runs = [read_run(tmp_path / n, all_parts=False) for n in names]
+    assert all(not r.truncated and len(r.parts) == 1 for r in runs)
+    assert [r.metadata["part"] for r in runs] == ["0", "1", "2", "3", "4"]
+    assert {r.metadata["run_id"] for r in runs} == {w.run_id} and all(r.config == TrackerConfig() for r in runs)
+    assert [len(r.snapshots) for r in runs] == [20, 20, 20, 20, 15]   # 2 s of log time each
+    # The metrics command: the same figures, and the parts named.
+    assert cli.main(["metrics", str(tmp_path / "flat.mcap"), "--json"]) == 0
+    a = json.loads(capsys.readouterr().out)
+    assert cli.main(["metrics", str(tmp_path / "run.mcap"), "--json"]) == 0
+    b = json.loads(capsys.readouterr().out)
+    assert len(b.pop("parts")) == 5 and len(a.pop("parts")) == 1 and a == b and b["cycles"] == 95
+    assert cli.main(["metrics", str(tmp_path / "run.mcap")]) == 0
+    out = capsys.readouterr().out
+    assert "(95 cycles, 9.5 s, 5 parts)" in out and "SR  success ratio     1.000  (3/3 losses re-located)" in out
+
+
+def test_rotation_by_size_keep_parts_and_an_earlier_runs_parts(tmp_path):
+    """A part ends at part_max_bytes (flushed each cycle here, so it exceeds the limit by at most one cycle); with
+    keep_parts the oldest are deleted and the rest still reads, from the first kept part on; a new run at the same
+    path deletes the parts of the earlier one."""
+    from hsr_bridge.runlog import run_parts
+
+    snaps, truths = _cycles(60)
+    one_cycle = 20_000
+    limit = 60_000
+    w = _write(tmp_path / "run.mcap", snaps, truths, RunLogOptions(part_max_bytes=limit, part_max_s=0), flush_each=True)
+    sizes = [p.stat().st_size for p in w.parts]
+    assert len(sizes) >= 3 and max(sizes) <= limit + one_cycle and sum(sizes) == w.bytes_written()
+    assert [s.cycle for s in read_run(tmp_path / "run.mcap").snapshots] == list(range(60))
+
+    kept = _write(tmp_path / "keep.mcap", snaps, truths, RunLogOptions(part_max_s=1.0, keep_parts=2))
+    assert [p.name for p in kept.parts] == ["keep.004.mcap", "keep.005.mcap"] == [p.name for p in run_parts(tmp_path / "keep.mcap")]
+    run = read_run(tmp_path / "keep.mcap")
+    assert [s.cycle for s in run.snapshots] == list(range(40, 60)) and not run.truncated
+    assert run.notes == ["the first 4 part(s) of this run were deleted (keep_parts): it is read from keep.004.mcap on"]
+    with pytest.raises(FileNotFoundError):
+        read_run(tmp_path / "nothing.mcap")
+
+    _write(tmp_path / "keep.mcap", snaps[:5], truths[:5])   # a new, short run at the same path
+    assert [p.name for p in run_parts(tmp_path / "keep.mcap")] == ["keep.mcap"]
+    assert len(read_run(tmp_path / "keep.mcap").snapshots) == 5
+
+
+def test_a_part_of_another_run_is_not_joined_and_a_clock_restart_adds_no_duration(tmp_path):
+    """A stray ``run.002.mcap`` of another run beside a run is skipped with a note; log time that goes back (a
+    simulator reset) does not count towards part_max_s."""
+    import shutil
+
+    snaps, truths = _cycles(30)
+    _write(tmp_path / "a.mcap", snaps, truths, RunLogOptions(part_max_s=1.0))   # a, a.001, a.002
+    _write(tmp_path / "b.mcap", snaps[:25], truths[:25], RunLogOptions(part_max_s=1.0))   # b, b.001, b.002 (5 cycles)
+    shutil.copy(tmp_path / "a.002.mcap", tmp_path / "b.003.mcap")
+    run = read_run(tmp_path / "b.mcap")
+    assert len(run.snapshots) == 25 and run.notes == ["b.003.mcap belongs to another run: not read"]
+    rng = np.random.default_rng(0)
+    restarting = [make_snapshot(k, rng, t=0.1 * (k % 8)) for k in range(40)]   # 0.0-0.7 s, five times over
+    with RunLogWriter(tmp_path / "r.mcap", options=RunLogOptions(part_max_s=1.5)) as w:
+        for s in restarting:
+            w.write_cycle(s, None)
+    assert len(w.parts) == 3   # 3.5 s of log time in all: a new part after each 1.5 s
+
+
+def test_run_log_options_out_of_range_are_refused_in_one_line(tmp_path):
+    for bad in (RunLogOptions(part_max_bytes=-1), RunLogOptions(part_max_s=float("nan")), RunLogOptions(keep_parts=-2),
+                RunLogOptions(flush_interval_s=0)):
+        with pytest.raises(ValueError, match="^run log: ") as err:
+            RunLogWriter(tmp_path / "x.mcap", options=bad)
+        assert "\n" not in str(err.value)
+
+
+def test_replay_plays_every_part_of_a_rotated_log(tmp_path):
+    from webui.replay import build_replay
+
+    snaps, truths = _cycles(30)
+    _write(tmp_path / "run.mcap", snaps, truths, RunLogOptions(part_max_s=1.0))
+    server, dashboard, player = build_replay(str(tmp_path / "run.mcap"), port=0)
+    try:
+        assert len(player.cycles) == 30 and [p.name for p in player.parts] == ["run.mcap", "run.001.mcap", "run.002.mcap"]
+        assert [c.snapshot.t for c in player.cycles] == [s.t for s in snaps]
+    finally:
+        player.close()
+        dashboard.close()
+        server.stop()

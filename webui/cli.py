@@ -77,11 +77,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def _input_errors() -> tuple[type[Exception], ...]:
     """The errors that mean the user's input (a file, an option, a value) is wrong."""
+    from hsr_bridge.runlog import RunLogError
     from hsr_bridge.sim.files import SimulationFileError
     from tracker.config import ConfigError
     from tracker.types import InvalidInputError
 
-    return ConfigError, SimulationFileError, InvalidInputError
+    return ConfigError, SimulationFileError, InvalidInputError, RunLogError
 
 
 if __name__ == "__main__":  # pragma: no cover

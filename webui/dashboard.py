@@ -72,6 +72,9 @@ from ._controls import ControlOptions, ControlsView, SimulationControl
 from ._panels import PanelOptions, PanelsView, metrics_markdown
 from ._scene import SceneOptions, SceneView, legend_html
 
+NOTICE_ORDER_STEP = 0.01
+"""The failure notice sits this far after the title in the GUI's order (before the next element)."""
+
 __all__ = ["Dashboard", "DashboardOptions", "DashboardMode", "cycle_record", "is_loopback", "bind_error"]
 
 log = logging.getLogger(__name__)
@@ -175,6 +178,9 @@ class Dashboard:
             server.scene.configure_environment_map(None)
             server.scene.add_light_ambient("/lights/ambient", intensity=1.2)
         self.title = server.gui.add_markdown(f"### {title}")
+        self.notice: Any = None
+        """The failure notice under the title (:meth:`notify`), created by the first one."""
+        self._notice: tuple[str, str] | None = None
         self._sim = sim if mode == "demo" else None
         self.schedule = server.gui.add_markdown(self._sim.schedule(0.0)) if self._sim is not None else None
         self.scene = SceneView(server.scene, config, world_map=world_map, meshes=meshes,
@@ -194,8 +200,34 @@ class Dashboard:
         self._world_map = world_map or WorldMap()
         server.on_client_connect(self._on_connect)
 
+    def notify(self, title: str, body: str) -> None:
+        """Tell the operator about a failure (the run log cannot be written): a line under the title, which
+        stays, and a red pop-up in every browser, now and in each that connects later.
+        Thread-safe; never raises."""
+        self._notice = (title, body)
+        text = f"**\u26a0 {title}:** `{body}`"
+        try:
+            if self.notice is None:
+                self.notice = self.server.gui.add_markdown(text, order=self.title.order + NOTICE_ORDER_STEP)
+            else:
+                self.notice.content = text
+            for client in list(self.server.get_clients().values()):
+                self._pop_up(client)
+        except Exception:  # noqa: BLE001 - the notice is a courtesy: the log line already went to the terminal
+            log.warning("dashboard: could not show the notice %r", title, exc_info=True)
+
+    def _pop_up(self, client: Any) -> None:
+        if self._notice is not None:
+            client.add_notification(self._notice[0], self._notice[1], color="red", with_close_button=True)
+
     def _on_connect(self, client: Any) -> None:
         """Start each new browser with an overview of the world from behind the robot's left."""
+        if client.client_id not in self.server.get_clients():
+            return  # it left before its connect callback ran: nothing to show it
+        try:
+            self._pop_up(client)
+        except Exception:  # noqa: BLE001 - cosmetic
+            log.debug("could not show the notice", exc_info=True)
         try:
             x0, x1, y0, y1 = self._world_map.bounds
             cx, cy, span = (x0 + x1) / 2, (y0 + y1) / 2, max(x1 - x0, y1 - y0)

@@ -3,6 +3,7 @@
     activetrack demo [--scenario occlusion] [--tour occlusion,disappearance,out_of_fov] [--slot 30]
                      [--world lab] [--seed 0] [--port 8080] [--host 127.0.0.1]
                      [--method despot|pomcp|greedy|passive] [--log run.mcap] [--no-camera-preview]
+                     [--stop-on-log-failure]
                      [--token TOKEN | --insecure] [--sensing realistic|ideal]
 
 The demo keeps showing something: it runs the scenarios of ``--tour`` (default :data:`DEMO_TOUR`:
@@ -22,7 +23,11 @@ dashboard switches 2x, 5x, max, pause, single step, reset, world and scenario).
 ``--log RUN.mcap`` records the run for ``activetrack replay``, with a small camera preview
 (:class:`hsr_bridge.runlog.RunLogOptions`: a few JPEG frames a second) unless
 ``--no-camera-preview``; a reset or the next scenario continues the log's clock, so that the log
-stays in time order.
+stays in time order. A long run is written in parts (``run.mcap``, ``run.001.mcap``...: rotation,
+``RunLogOptions``), which ``replay`` and ``metrics`` read as one run. When the log cannot be written
+(disk full, file removed), the demo goes on unlogged and says so once, in the terminal (an error
+line with the path and the reason) and on the dashboard (a line under the title and a pop-up);
+with ``--stop-on-log-failure`` it stops the robot instead and exits with status 1 and one line.
 """
 
 from __future__ import annotations
@@ -34,7 +39,8 @@ import math
 import os
 import sys
 import threading
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from tracker._cli import CommandParser, seconds, seed
@@ -43,7 +49,7 @@ from tracker.config import TrackerConfig
 from tracker.context_learned import add_context_option, apply_context_option
 from tracker.decision import METHODS
 
-from ._serve import open_server, serve_until_interrupted
+from ._serve import open_server
 
 __all__ = ["DemoApp", "DemoSimulation", "DEMO_TOUR", "DEMO_SLOT_S", "build_demo", "available", "main"]
 
@@ -51,6 +57,9 @@ log = logging.getLogger(__name__)
 
 DEMO_TOUR: tuple[str, ...] = ("occlusion", "disappearance", "out_of_fov")
 """The scenarios the demo runs in turn by default (each one's event comes after 4-6 s of tracking)."""
+
+SERVE_POLL_S = 0.2
+"""How often (s) :meth:`DemoApp.serve` looks for the end of the run."""
 
 DEMO_SLOT_S = 30.0
 """Simulated seconds each scenario of the demo runs before the next one starts (its event and the
@@ -204,6 +213,29 @@ class DemoApp:
 
     log: Any = None
     """The run log writer (``--log``), or None."""
+    stop_on_log_failure: bool = False
+    """A run log failure stops the robot (a latched stop) and ends :meth:`serve` (``--stop-on-log-failure``)."""
+    log_stopped: threading.Event = field(default_factory=threading.Event)
+    """Set when a run log failure stopped the run (with ``stop_on_log_failure``)."""
+
+    def on_log_failure(self, line: str) -> None:
+        """The run log's failure callback: tell the operator on the dashboard; with ``stop_on_log_failure``,
+        stop the robot (the agent's latched stop: a zero command at once) and end the run."""
+        if self.stop_on_log_failure:
+            self.runner.agent.request_stop("the run log cannot be written")
+            self.log_stopped.set()
+        what = "the robot was stopped" if self.stop_on_log_failure else "the run goes on without a log"
+        self.dashboard.notify(f"Run log failed: {what}", line)
+
+    def serve(self, exit_after: float | None = None) -> None:
+        """Block until Ctrl+C, ``exit_after`` seconds, or a run log failure that stops the run."""
+        t0 = time.monotonic()
+        try:
+            while exit_after is None or time.monotonic() - t0 < exit_after:
+                if self.log_stopped.wait(SERVE_POLL_S):
+                    return
+        except KeyboardInterrupt:
+            pass
 
     def start(self) -> None:
         self.dashboard.attach()
@@ -223,7 +255,7 @@ def build_demo(*, scenario: str = "occlusion", world: str | None = None, seed: i
                realtime: bool = True, start: bool = True, options: Any = None,
                log_path: str | None = None, operator_token: str | None = None, insecure: bool = False,
                sensing: str = "realistic", tour: Sequence[str] = DEMO_TOUR, slot_s: float = DEMO_SLOT_S,
-               camera_preview: bool = True) -> DemoApp:
+               camera_preview: bool = True, log_options: Any = None) -> DemoApp:
     """Build (and by default start) the simulator, agent, runner and dashboard.
 
     ``scenario`` runs first, then the others of ``tour`` in turn (``scenario`` is put first when the
@@ -232,7 +264,11 @@ def build_demo(*, scenario: str = "occlusion", world: str | None = None, seed: i
     (:class:`hsr_bridge.runlog.RunLogOptions`).
     ``port``: see :func:`webui._serve.open_server` (None: 8080 or the next free port; 0: any free port).
     ``options`` is a :class:`webui.dashboard.DashboardOptions` (display rates); defaults if None.
-    ``log_path`` records the run (every cycle, ground truth, operator events) for ``activetrack replay``.
+    ``log_path`` records the run (every cycle, ground truth, operator events) for ``activetrack replay``;
+    ``log_options`` (a :class:`hsr_bridge.runlog.RunLogOptions`) sets its rotation and, with
+    ``stop_on_failure``, makes a log failure stop the run (:meth:`DemoApp.on_log_failure`). The log is
+    created before the dashboard's server: one that cannot be created raises
+    :class:`hsr_bridge.runlog.RunLogError` (an OSError) before anything runs.
     ``operator_token``: only browsers that enter it operate (STOP excepted); a non-loopback ``host``
     without a token raises ValueError unless ``insecure``.
     ``sensing``: the simulator's sensing profile, ``"realistic"`` or ``"ideal"`` (``hsr_bridge.sim.sensing``).
@@ -256,11 +292,22 @@ def build_demo(*, scenario: str = "occlusion", world: str | None = None, seed: i
     simulation.world_name = sim.world.name
     runner = AgentRunner(sim, agent)
     simulation.runner = runner
-    server = open_server(host, port)
 
     def truth() -> Any:
         gt = getattr(runner.robot, "ground_truth", None)
         return gt() if gt is not None else None
+
+    writer = None
+    if log_path:
+        writer = _attach_run_log(runner, log_path, config, truth, {
+            "world": sim.world.name, "scenario": sim.scenario.name, "seed": str(seed), "method": str(agent.method)},
+            camera_preview=camera_preview, options=log_options)
+    try:
+        server = open_server(host, port)
+    except BaseException:
+        if writer is not None:
+            writer.close()
+        raise
 
     dashboard = Dashboard(server, runner, config=config, world_map=sim.world.world_map(), meshes=sim.world.meshes(),
                           mode="demo", sim=simulation, truth_fn=truth,
@@ -268,11 +315,10 @@ def build_demo(*, scenario: str = "occlusion", world: str | None = None, seed: i
                           options=options or DashboardOptions(), operator_token=operator_token or None)
     simulation.dashboard = dashboard
     app = DemoApp(server=server, runner=runner, dashboard=dashboard, simulation=simulation,
-                  url=f"http://{host}:{server.get_port()}")
-    if log_path:
-        app.log = _attach_run_log(runner, log_path, config, truth, {
-            "world": sim.world.name, "scenario": sim.scenario.name, "seed": str(seed), "method": str(agent.method)},
-            camera_preview=camera_preview)
+                  url=f"http://{host}:{server.get_port()}", log=writer,
+                  stop_on_log_failure=bool(writer is not None and writer.options.stop_on_failure))
+    if writer is not None:
+        writer.add_failure_callback(app.on_log_failure)
     if start:
         app.start()
     return app
@@ -295,7 +341,7 @@ def _check_tour(tour: Sequence[str], world: str | None) -> None:
 
 
 def _attach_run_log(runner: Any, path: str, config: TrackerConfig, truth: Any, metadata: dict[str, str], *,
-                    camera_preview: bool = True) -> Any:
+                    camera_preview: bool = True, options: Any = None) -> Any:
     """Log every cycle (and each agent's new operator events) to an MCAP run log.
 
     A new simulator (a reset, the tour's next scenario) starts its clock at 0 again; the log's clock
@@ -304,7 +350,7 @@ def _attach_run_log(runner: Any, path: str, config: TrackerConfig, truth: Any, m
     """
     from hsr_bridge.runlog import RunLogWriter
 
-    writer = RunLogWriter(path, config=config, metadata=metadata, camera_preview=camera_preview)
+    writer = RunLogWriter(path, config=config, metadata=metadata, camera_preview=camera_preview, options=options)
     seen: dict[int, int] = {}
     clock = {"offset": 0.0, "last": -math.inf}
 
@@ -352,13 +398,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=METHODS, default=None,
                    help="decision method (default: the config's, despot)")
     p.add_argument("--config", default=None, help="TOML configuration file (default: paper defaults)")
-    add_context_option(p)
+    add_context_option(p, compare=True)
     p.add_argument("--sensing", choices=PROFILE_NAMES, default=PROFILE_NAMES[0],
                    help="simulated sensing: realistic or ideal (the filter's own sensor model)")
     p.add_argument("--log", default=None, metavar="RUN.mcap", help="record the run for `activetrack replay`")
     p.add_argument("--no-camera-preview", action="store_true",
                    help="with --log, keep no camera preview in the log (by default a few small JPEG frames a second, "
                         "which may show people)")
+    p.add_argument("--stop-on-log-failure", action="store_true",
+                   help="with --log, stop the robot and exit (status 1) when the run log cannot be written "
+                        "(by default the run goes on unlogged, with an error line and a dashboard notice)")
     p.add_argument("--token", default=os.environ.get("ACTIVETRACK_TOKEN") or None,
                    help="operator token: browsers must enter it to operate (STOP excepted); default: $ACTIVETRACK_TOKEN")
     p.add_argument("--insecure", action="store_true",
@@ -369,16 +418,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(list(argv) if argv is not None else None)
+    parser = build_parser()
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    if args.stop_on_log_failure and not args.log:
+        parser.error("--stop-on-log-failure needs --log")
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("websockets").setLevel(logging.WARNING)
-    config = apply_context_option(TrackerConfig.load(args.config) if args.config else TrackerConfig(), args.context)
+    config = apply_context_option(TrackerConfig.load(args.config) if args.config else TrackerConfig(), args.context,
+                                  compare=args.compare_context)
+    from hsr_bridge.runlog import RunLogError, RunLogOptions
+
     try:
         app = build_demo(scenario=args.scenario, world=args.world, seed=args.seed, host=args.host, port=args.port,
                          method=args.method, config=config, log_path=args.log, operator_token=args.token,
                          insecure=args.insecure, sensing=args.sensing, tour=args.tour, slot_s=args.slot,
-                         camera_preview=not args.no_camera_preview)
-    except (ValueError, FileNotFoundError) as err:
+                         camera_preview=not args.no_camera_preview,
+                         log_options=RunLogOptions(stop_on_failure=args.stop_on_log_failure))
+    except (ValueError, FileNotFoundError, RunLogError) as err:
         print(f"activetrack demo: {err}", file=sys.stderr)
         return 2
     tour = app.simulation.tour
@@ -388,9 +444,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.log:
         print(f"activetrack demo: recording to {args.log} (play back with `activetrack replay {args.log}`)", flush=True)
     try:
-        serve_until_interrupted(args.exit_after)
+        app.serve(args.exit_after)
     finally:
         app.close()
+    if app.log_stopped.is_set():
+        print(f"activetrack demo: robot stopped, demo ended (--stop-on-log-failure): {app.log.failed}", file=sys.stderr, flush=True)
+        return 1
     return 0
 
 

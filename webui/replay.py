@@ -9,6 +9,8 @@ logged with them, else the camera preview (a few small JPEG frames a second, sca
 size so that the detection boxes fit; each held until the next), else it says that no images
 were logged. World geometry comes from ``--world`` or the log's ``world`` metadata (simulator
 worlds); otherwise only the floor grid is drawn. Logs of both formats play (:mod:`hsr_bridge.runlog`).
+A rotated log plays whole: ``RUN.mcap`` and its parts ``RUN.001.mcap``, ``RUN.002.mcap``... in order, as
+one run (parts deleted by ``keep_parts`` are said in the notes).
 
 A truncated log (its writer was killed) plays up to the tear, and a log without images plays without
 the camera: the command says so on stderr and the Replay panel shows the same notes (the camera
@@ -76,8 +78,9 @@ def camera_note(run: Any) -> str | None:
 
 
 def replay_notes(run: Any) -> list[str]:
-    """What a viewer of this replay should know about the log: truncated, images not logged, preview only."""
-    notes = []
+    """What a viewer of this replay should know about the log: parts missing, truncated, images not logged,
+    preview only."""
+    notes = list(getattr(run, "notes", []))
     if run.truncated:
         notes.append(f"the run log is truncated (its writer did not finish: {run.error}); "
                      f"it plays the {len(run.snapshots)} cycles before the tear")
@@ -181,6 +184,8 @@ class ReplayPlayer:
         self.speed = float(speed)
         self.playing = False
         self.notes = tuple(notes)
+        self.parts: list[Any] = []
+        """The files the log was read from (its parts, when rotated); set by :func:`build_replay`."""
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -334,6 +339,7 @@ def build_replay(path: str, *, world: str | None = None, host: str = "127.0.0.1"
                           with_truth=any(c.truth is not None for c in cycles),
                           title=f"activetrack replay · {path.rsplit('/', 1)[-1]}")
     player = ReplayPlayer(dashboard, cycles, speed=speed, notes=replay_notes(run), camera_note=camera_note(run))
+    player.parts = list(run.parts)
     return server, dashboard, player
 
 
@@ -349,8 +355,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     for note in player.notes:
         print(f"activetrack replay: {note}", file=sys.stderr)
-    print(f"activetrack replay: {len(player.cycles)} cycles, dashboard at http://{args.host}:{server.get_port()}"
-          "  (Ctrl+C to quit)", flush=True)
+    parts = len(player.parts)
+    print(f"activetrack replay: {len(player.cycles)} cycles{f' from {parts} parts' if parts > 1 else ''}, "
+          f"dashboard at http://{args.host}:{server.get_port()}  (Ctrl+C to quit)", flush=True)
     if not args.paused:
         player.play.value = True
     try:

@@ -15,12 +15,20 @@ after a crash therefore never drives on before someone looked. ``--autostart`` s
 Usage::
 
     activetrack run --ros [--params FILE] [--world W] [--config TOML] [--no-dashboard]
-                          [--log RUN.mcap [--no-camera-preview]] [--duration S] [--seed N] [--method M] [--port P]
+                          [--log RUN.mcap [--no-camera-preview] [--stop-on-log-failure]] [--duration S] [--seed N]
+                          [--method M] [--port P]
                           [--host H] [--token TOKEN | --insecure] [--autostart]
 
 A dashboard on a non-loopback ``--host`` needs ``--token`` (default: env ``ACTIVETRACK_TOKEN``;
 browsers without it watch but cannot operate, STOP excepted) or ``--insecure``; otherwise the
 command refuses to start (exit code 2) before it touches the robot.
+
+The run log (``--log``) is written in parts (rotation, ``hsr_bridge.runlog.RunLogOptions``). When it
+cannot be written (disk full, file removed, permission lost), the agent and the robot go on and the
+failure is said once, in the terminal (an error line with the path and the reason) and on the
+dashboard; with ``--stop-on-log-failure`` the robot is stopped instead (the latched stop) and the
+command exits with status 1 and one line. A log that cannot be created is refused at start-up
+(exit code 2), before the robot is touched.
 
 rclpy is imported only when this command runs (never by ``activetrack --help``).
 """
@@ -31,6 +39,7 @@ import argparse
 import logging
 import os
 import sys
+import threading
 import time
 from typing import Any, Sequence
 
@@ -47,11 +56,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", default=None, help="ROS parameter YAML (default: assets/hsr_params.yaml)")
     p.add_argument("--world", default=None, help="world the agent knows (name or file); default: the parameter file's")
     p.add_argument("--config", default=None, help="tracker config TOML (default: paper defaults)")
-    add_context_option(p)
+    add_context_option(p, compare=True)
     p.add_argument("--no-dashboard", action="store_true", help="run headless")
     p.add_argument("--log", default=None, metavar="RUN.mcap", help="write the run log here")
     p.add_argument("--no-camera-preview", action="store_true",
                    help="keep no camera preview in the run log (by default a few small JPEG frames a second; they may show people)")
+    p.add_argument("--stop-on-log-failure", action="store_true",
+                   help="with --log, stop the robot and exit (status 1) when the run log cannot be written "
+                        "(by default the run goes on unlogged, with an error line and a dashboard notice)")
     p.add_argument("--duration", type=seconds, default=None, metavar="S", help="stop after S seconds (default: run until Ctrl+C)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the agent's random generator")
     p.add_argument("--method", choices=METHODS, default=None, help="decision method (default: the config's, despot)")
@@ -85,6 +97,19 @@ class RosSession:
                  state: Any = None) -> None:
         self.robot, self.agent, self.runner, self.writer, self.dashboard, self.url = robot, agent, runner, writer, dashboard, url
         self.state = state
+        self.log_stopped = threading.Event()
+        """Set when a run log failure stopped the run (``--stop-on-log-failure``)."""
+
+    def on_log_failure(self, line: str) -> None:
+        """The run log's failure callback: with ``stop_on_failure``, the latched stop (a zero twist at once) and the
+        end of the run; a notice on the dashboard either way (the error line is already in the terminal)."""
+        stop = self.writer is not None and self.writer.options.stop_on_failure
+        if stop:
+            self.runner.agent.request_stop("the run log cannot be written")
+            self.log_stopped.set()
+        if self.dashboard is not None:
+            what = "the robot was stopped" if stop else "the run goes on without a log"
+            self.dashboard.notify(f"Run log failed: {what}", line)
 
     def close(self) -> None:
         """Stop the loop, stop the base, close the log and the dashboard."""
@@ -138,8 +163,18 @@ def start_session(args: argparse.Namespace) -> RosSession:
     if args.no_dashboard and not autostart and not params.topics.stop:
         raise ValueError("--no-dashboard with topics.stop disabled leaves no way to resume the base; "
                          "pass --autostart or set topics.stop")
-    config = apply_context_option(TrackerConfig.load(args.config) if args.config else TrackerConfig(), args.context)
+    config = apply_context_option(TrackerConfig.load(args.config) if args.config else TrackerConfig(), args.context,
+                                  compare=args.compare_context)
     world_map, world = _world(args.world if args.world is not None else params.world, params)
+    writer = None
+    if args.log:  # before the robot: a log that cannot be created refuses the run (RunLogError) untouched
+        from hsr_bridge.runlog import RunLogOptions, RunLogWriter
+
+        writer = RunLogWriter(args.log, config=config, metadata={
+            "backend": "ros", "params": str(args.params or "hsr_params.yaml"), "world": world.name if world else "",
+            "seed": str(args.seed), "method": args.method or config.planner.method},
+            camera_preview=not args.no_camera_preview,
+            options=RunLogOptions(stop_on_failure=bool(getattr(args, "stop_on_log_failure", False))))
     robot = RosRobot(params, config)
     agent = TrackerAgent(config, world=world_map, seed=args.seed, method=args.method)
     runner = AgentRunner(robot, agent)
@@ -157,14 +192,9 @@ def start_session(args: argparse.Namespace) -> RosSession:
         state = StatePublisher(robot, config, world_map, operator_markers=lambda: runner.agent.occluders)
         runner.add_listener(state.offer)
     truth_fn = robot.ground_truth if params.topics.ground_truth else None
-    writer = None
-    if args.log:
-        from hsr_bridge.runlog import RunLogWriter, make_listener
+    if writer is not None:
+        from hsr_bridge.runlog import make_listener
 
-        writer = RunLogWriter(args.log, config=config, metadata={
-            "backend": "ros", "params": str(args.params or "hsr_params.yaml"), "world": world.name if world else "",
-            "seed": str(args.seed), "method": args.method or config.planner.method},
-            camera_preview=not args.no_camera_preview)
         runner.add_listener(make_listener(writer, agent=agent, ground_truth=truth_fn))
     dashboard = url = None
     if not args.no_dashboard:
@@ -176,8 +206,11 @@ def start_session(args: argparse.Namespace) -> RosSession:
                               mode="ros", truth_fn=truth_fn, title="activetrack · ROS 2", operator_token=token)
         dashboard.attach()
         url = f"http://{args.host}:{server.get_port()}"
+    session = RosSession(robot, agent, runner, writer, dashboard, url, state)
+    if writer is not None:
+        writer.add_failure_callback(session.on_log_failure)
     runner.start()
-    return RosSession(robot, agent, runner, writer, dashboard, url, state)
+    return session
 
 
 def _stop_request(runner: Any, topic: str, stop: bool) -> None:
@@ -204,7 +237,10 @@ def _report_topics(session: RosSession, wait_s: float) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(list(argv) if argv is not None else None)
+    parser = build_parser()
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    if args.stop_on_log_failure and not args.log:
+        parser.error("--stop-on-log-failure needs --log")
     if not args.ros:
         print("activetrack run: only the ROS 2 backend exists; pass --ros (the simulator runs with `activetrack demo`)", file=sys.stderr)
         return 2
@@ -212,11 +248,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     from hsr_bridge.detectors import DetectorConfigError
     from hsr_bridge.ros.params import ParamsError
+    from hsr_bridge.runlog import RunLogError
     from tracker.config import ConfigError
 
     try:
         session = start_session(args)
-    except (DetectorConfigError, ParamsError, ConfigError, FileNotFoundError, ValueError) as err:
+    except (DetectorConfigError, ParamsError, ConfigError, FileNotFoundError, ValueError, RunLogError) as err:
         print(f"activetrack run: {err}", file=sys.stderr)
         return 2
     import signal
@@ -244,7 +281,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         _report_topics(session, session.robot.params.liveness.startup_wait_s)
         while args.duration is None or time.monotonic() - t0 < args.duration:
-            time.sleep(0.1)
+            if session.log_stopped.wait(0.1):
+                break
     except KeyboardInterrupt:
         pass
     finally:
@@ -254,6 +292,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         drops = ", ".join(f"{k} {v}" for k, v in sorted(robot.drops.items())) or "none"
         print(f"activetrack run: {cycles} cycles, {robot.twists_sent} twists and {robot.head_goals_sent} head goals sent; "
               f"dropped messages: {drops}", flush=True)
+    if session.log_stopped.is_set():
+        print(f"activetrack run: robot stopped, run ended (--stop-on-log-failure): {session.writer.failed}", file=sys.stderr, flush=True)
+        return 1
     return 0
 
 

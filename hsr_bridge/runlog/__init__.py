@@ -54,6 +54,24 @@ Data-loss bound: records are kept in an in-memory chunk which a background threa
 (``Writer.flush``) every ``flush_interval_s`` (0.5 s), so a killed process loses at most the last
 second of cycles; :func:`read_run` reads a file that has no summary (the writer never finished) or
 ends in a torn record, and flags it as ``truncated``.
+
+Rotation: a long run is written in parts, each a complete MCAP file: ``run.mcap``, then ``run.001.mcap``,
+``run.002.mcap``... beside it (:func:`part_path`), a new one between two cycles once a part holds
+``RunLogOptions.part_max_bytes`` (256 MiB) or spans ``part_max_s`` (an hour) of log time; every part
+has the channels and the ``activetrack`` metadata, with its number (``part``) and the run's
+``run_id``. ``keep_parts`` (default 0: all) deletes the oldest beyond that many. :func:`read_run`,
+``activetrack metrics`` and ``activetrack replay`` given ``run.mcap`` read every part of that run in
+order, as one run (:func:`run_parts`); a part's own name (``run.002.mcap``) reads that part alone.
+
+Only the writer's background thread (and ``close``) writes to disk: a cycle's records are encoded into
+memory, so a slow or stuck disk never holds up the agent loop.
+
+Write failures: when the log cannot be written (disk full, the file or its folder removed, permission
+lost when a new part is created), the writer logs one error line (path, OS reason), sets
+``RunLogWriter.failed``, calls its ``on_failure`` callbacks and drops later records; the caller (the
+agent loop) never sees an exception, and the file is cut back to its last complete flush, so that
+it reads, as truncated, up to there. ``RunLogOptions.stop_on_failure`` (``--stop-on-log-failure``
+on ``demo`` and ``run``) makes those commands stop the robot and exit with status 1 instead.
 """
 
 from ._command import main as main
@@ -68,6 +86,9 @@ from ._reader import SnapshotRecord as SnapshotRecord
 from ._reader import metrics_of_run as metrics_of_run
 from ._reader import read_run as read_run
 from ._reader import records_for_metrics as records_for_metrics
+from ._writer import RunLogError as RunLogError
 from ._writer import RunLogOptions as RunLogOptions
 from ._writer import RunLogWriter as RunLogWriter
 from ._writer import make_listener as make_listener
+from ._writer import part_path as part_path
+from ._writer import run_parts as run_parts

@@ -20,7 +20,7 @@ def _fmt(v: float | None, unit: str = "", digits: int = 3) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``activetrack metrics RUN.mcap``: recompute SR/TR/ART/FT from a run log alone.
+    """``activetrack metrics RUN.mcap``: recompute SR/TR/ART/FT from a run log alone (all its parts, when rotated).
 
     Exit status 2, with one line on stderr, for a missing file, one that is not a run log, or one with no
     cycles; a truncated log (its writer was killed) is measured up to the tear, with one warning line on
@@ -52,11 +52,16 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"these are the metrics of the {len(run.snapshots)} cycles before the tear", file=sys.stderr)
     m = metrics_of_run(run, relocation_distance=args.relocation_distance, min_loss_s=args.min_loss_s)
     if args.json:
-        out = {**to_json(m.as_dict()), "cycles": len(run.snapshots), "truncated": run.truncated}
+        out = {**to_json(m.as_dict()), "cycles": len(run.snapshots), "truncated": run.truncated,
+               "parts": [str(p) for p in run.parts]}
         print(json.dumps(out, indent=2, sort_keys=True))
         return 0
     relocated = sum(e.relocated for e in m.loss_events)
-    print(f"run: {args.run} ({len(run.snapshots)} cycles, {m.duration_s:.1f} s{', truncated' if run.truncated else ''})")
+    for note in run.notes:
+        print(f"activetrack metrics: note: {note}", file=sys.stderr)
+    parts = f", {len(run.parts)} parts" if len(run.parts) > 1 else ""
+    print(f"run: {args.run} ({len(run.snapshots)} cycles, {m.duration_s:.1f} s{parts}"
+          f"{', truncated' if run.truncated else ''})")
     print(f"SR  success ratio     {_fmt(m.success_ratio)}  ({relocated}/{len(m.loss_events)} losses re-located)")
     for k, v in m.success_by_action.items():
         print(f"      {k:<12} {v:.3f}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 from dataclasses import dataclass, field
@@ -145,6 +146,10 @@ class RunRecord:
     """The file did not end properly (the writer was killed); everything before the tear is here."""
     error: str | None = None
     """What stopped reading early, when ``truncated``."""
+    parts: list[Path] = field(default_factory=list)
+    """The files read, in order: the log's parts (one for a log that was not rotated)."""
+    notes: list[str] = field(default_factory=list)
+    """What the reader skipped or could not find among the parts (removed by ``keep_parts``, another run's)."""
 
     @property
     def images_logged(self) -> bool:
@@ -248,27 +253,81 @@ def _add_message(run: RunRecord, key: str, msg: Any, cdr: bool, cycle: int, t: f
         run.depth.append(ImageRecord(cycle, t, depth_from_msg(msg) if cdr else legacy_image_from_json(msg)))
 
 
-def read_run(path: str | Path, *, with_particles: bool = False, with_images: bool = False) -> RunRecord:
+def read_run(path: str | Path, *, with_particles: bool = False, with_images: bool = False,
+             all_parts: bool = True) -> RunRecord:
     """Read a run log of either format, also one whose writer was killed (then ``truncated`` is True).
 
+    A rotated log is read whole: ``path`` (``run.mcap``) and its parts ``run.001.mcap``, ``run.002.mcap``...
+    (:func:`hsr_bridge.runlog.run_parts`) in order, as one run; the cycle numbers go on across parts.
+    Only parts of the same run (the ``run_id`` of their metadata) are joined; when the first parts were
+    deleted (``RunLogOptions.keep_parts``) the rest is read and :attr:`RunRecord.notes` says so. A torn
+    part (the writer was killed or failed while writing it) sets ``truncated``; the parts after it
+    are still read.
+
     Args:
-        path: the ``.mcap`` file.
+        path: the ``.mcap`` file (the first part of a rotated log, or its base path).
         with_particles: also decode the particle clouds (larger; the metrics do not need them).
         with_images: also decode the camera images and the camera preview, when they were logged.
+        all_parts: False: read ``path`` alone, not the parts beside it.
 
     Raises:
-        FileNotFoundError: no such file.
+        FileNotFoundError: no such file (and no parts of it).
         ValueError: the file is not an MCAP file, or not a run log.
+    """
+    from ._writer import run_parts
+
+    path = Path(path)
+    parts = run_parts(path) if all_parts else [path] if path.exists() else []
+    if not parts:
+        raise FileNotFoundError(errno.ENOENT, "no such file", str(path))
+    run = RunRecord(path=path)
+    wanted = {"snapshot", "frame", "operator", "ground_truth"}
+    wanted |= {"particles"} if with_particles else set()
+    wanted |= {"rgb", "depth", "preview"} if with_images else set()
+    run_id: str | None = None
+    for i, part in enumerate(parts):
+        try:
+            got, torn = _read_part(part, wanted)
+        except ValueError as err:
+            if i == 0:
+                raise
+            run.truncated, run.error = True, str(err)
+            break
+        if i == 0:
+            run_id = got.metadata.get("run_id")
+            run.metadata.update(got.metadata)
+            if got.metadata.get("part", "0") != "0":
+                run.notes.append(f"the first {got.metadata['part']} part(s) of this run were deleted (keep_parts): "
+                                 f"it is read from {part.name} on")
+        elif got.metadata.get("run_id") != run_id:
+            run.notes.append(f"{part.name} belongs to another run: not read")
+            continue
+        for name in _LISTS:
+            getattr(run, name).extend(getattr(got, name))
+        run.parts.append(part)
+        if torn is not None:
+            run.truncated = True
+            run.error = torn if len(parts) == 1 else f"{part.name}: {torn}"
+    if not run.truncated and "format" not in run.metadata and not run.snapshots:
+        raise ValueError(f"{path}: not an activetrack run log (no activetrack metadata or snapshots)")
+    return run
+
+
+_LISTS = ("snapshots", "frames", "operator_events", "ground_truth", "particles", "rgb", "depth", "preview")
+"""The record lists of a :class:`RunRecord`, joined part after part."""
+
+
+def _read_part(path: Path, wanted: set[str]) -> tuple[RunRecord, str | None]:
+    """One file's records and metadata, and why it ended early (a tear), or None.
+
+    Raises:
+        ValueError: the file is not an MCAP file.
     """
     from mcap.exceptions import InvalidMagic, McapError
     from mcap.records import Channel, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
 
-    path = Path(path)
     run = RunRecord(path=path)
-    wanted = {"snapshot", "frame", "operator", "ground_truth"}
-    wanted |= {"particles"} if with_particles else set()
-    wanted |= {"rgb", "depth", "preview"} if with_images else set()
     key_of = {v: k for k, v in TOPICS.items()}
     channels: dict[int, Any] = {}
     schemas: dict[int, Any] = {}
@@ -279,15 +338,13 @@ def read_run(path: str | Path, *, with_particles: bool = False, with_images: boo
             try:
                 rec = next(it)
             except StopIteration:
-                break
+                return run, None
             except InvalidMagic as err:
                 if run.snapshots or channels:
-                    run.truncated, run.error = True, str(err)  # the trailing magic is missing
-                    break
+                    return run, str(err)  # the trailing magic is missing
                 raise ValueError(f"{path}: not an MCAP run log ({err})") from None
             except Exception as err:  # noqa: BLE001 - a torn record can fail anywhere inside the decoder
-                run.truncated, run.error = True, f"{type(err).__name__}: {err}".rstrip(": ")
-                break
+                return run, f"{type(err).__name__}: {err}".rstrip(": ")
             if isinstance(rec, Schema):
                 schemas[rec.id] = rec
             elif isinstance(rec, Channel):
@@ -303,11 +360,7 @@ def read_run(path: str | Path, *, with_particles: bool = False, with_images: boo
                     msg = decode(channel, schemas.get(channel.schema_id), rec.data)
                     _add_message(run, key, msg, channel.message_encoding == "cdr", rec.sequence, rec.log_time * 1e-9)
                 except (McapError, ValueError, KeyError, TypeError) as err:
-                    run.truncated, run.error = True, f"undecodable {key} message: {err}"
-                    break
-    if not run.truncated and "format" not in run.metadata and not run.snapshots:
-        raise ValueError(f"{path}: not an activetrack run log (no activetrack metadata or snapshots)")
-    return run
+                    return run, f"undecodable {key} message: {err}"
 
 
 def records_for_metrics(run: RunRecord) -> list[CycleRecord]:
