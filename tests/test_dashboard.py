@@ -25,7 +25,7 @@ from tracker.types import (Action, CameraIntrinsics, Command, Detection, Frame, 
 from webui._controls import ray_floor_point
 from webui._panels import CONTEXT_NAMES, belief_html, draw_camera_image
 from webui._scene import DETECTION_COLORS, SCENE_COLORS, UTILITY_ANCHORS, colormap, utility_colors, weight_colors
-from webui.dashboard import Dashboard, cycle_record
+from webui.dashboard import Dashboard, DashboardOptions, cycle_record
 
 TARGET = np.array([2.0, 0.0, 0.8])
 WORLD = WorldMap(bounds=(-5.0, 5.0, -5.0, 5.0))
@@ -393,6 +393,28 @@ def test_time_plots_keep_the_last_minute_and_metrics_follow_known_answer(server)
     assert "SR 1.00" in text and "ART 2.00 s" in text
     assert len(dash.records) == 700 and cycle_record(snap, Truth()).truth_visible is True
     dash.close()
+
+
+def test_the_metrics_window_bounds_the_records_and_scores_only_its_cycles(server):
+    """A run of hours keeps at most metrics_window_s of cycles: 70 s at 10 Hz with a 60 s window keeps the
+    last 60 s (600 or 601 cycles, as 69.9 - 9.9 rounds), and the one loss, at t = 5.0-6.9 before the
+    window, is not scored."""
+    dash = Dashboard(server, None, config=TrackerConfig(), world_map=WORLD, mode="replay", with_truth=True,
+                     options=DashboardOptions(metrics_window_s=60.0))
+
+    class Truth:
+        target_position = target_position_odom = TARGET
+        target_visible = True
+
+    for k in range(700):
+        t = round(0.1 * k, 1)
+        seen = not (5.0 <= t < 7.0)
+        dash.record(make_snapshot(t=t, theta=np.array([float(seen), 0, 0, 0]),
+                                  action=Action.TRACK if seen else Action.ACTIVE_MOVE), Truth())
+    n = len(dash.records)
+    assert n in (600, 601) and dash.records[-1].t - dash.records[0].t <= 60.0 and dash.records[0].t > 7.0
+    text = dash._metrics()
+    assert "of the last 1 min" in text and f"({n} cycles)" in text and "(0/0 losses" in text and "TR 1.00" in text
 
 
 def test_runner_listener_renders_newest_cycle_in_the_render_thread(rig):

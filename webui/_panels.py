@@ -433,8 +433,9 @@ def _value(row: np.ndarray | None, i: int, unit: str = "") -> str:
     return f"{float(row[i]):.2f}{unit}"
 
 
-def metrics_markdown(metrics: Any, n_cycles: int) -> str:
-    """SR, TR, ART so far (tracker.metrics.Metrics) as markdown.
+def metrics_markdown(metrics: Any, n_cycles: int, *, window_s: float | None = None) -> str:
+    """SR, TR, ART so far (tracker.metrics.Metrics) as markdown; over the last ``window_s`` of frame time
+    when given (the dashboard's bounded window, once older cycles were dropped).
 
     SR counts the closed losses only (re-located or failed): a loss that is still open when the
     metrics are taken is not a failure yet, so it is shown apart as ``loss open 4.2 s`` (its length so
@@ -454,6 +455,7 @@ def metrics_markdown(metrics: Any, n_cycles: int) -> str:
         by.setdefault(e.action or "none", []).append(e.relocated)
     by_txt = ", ".join(f"{k} {fmt(float(np.mean(v)))}" for k, v in sorted(by.items()))
     open_txt = f" · **loss open {events[-1].duration_s:.1f} s**" if is_open else ""
-    return (f"**Metrics so far** ({n_cycles} cycles): SR {fmt(sr)} ({sum(e.relocated for e in closed)}/{len(closed)} "
+    span = "so far" if window_s is None else f"of the last {window_s / 60:.0f} min"
+    return (f"**Metrics {span}** ({n_cycles} cycles): SR {fmt(sr)} ({sum(e.relocated for e in closed)}/{len(closed)} "
             f"losses re-located) · TR {fmt(metrics.tracking_ratio)} · ART {fmt(metrics.art_s, ' s')}{open_txt}"
             + (f"  \nSR by action: {by_txt}" if by_txt else ""))

@@ -60,6 +60,7 @@ import logging
 import math
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Literal, Sequence
 
@@ -93,6 +94,9 @@ class DashboardOptions:
     environment_map: bool = False
     """Image-based lighting in the browser; off by default: with software WebGL it costs several
     times the frame time of plain lights (measured: 5 vs 12+ frames/s while cycles stream in)."""
+    metrics_window_s: float = 3600.0
+    """The metrics panel covers at most this much frame time, the newest (s): memory and the metrics'
+    cost stay bounded on a run of hours. The run log keeps every cycle (``activetrack metrics``)."""
     scene: SceneOptions = field(default_factory=SceneOptions)
     panels: PanelOptions = field(default_factory=PanelOptions)
     controls: ControlOptions = field(default_factory=ControlOptions)
@@ -163,7 +167,9 @@ class Dashboard:
         self._wake = threading.Event()
         self._closed = threading.Event()
         self._thread: threading.Thread | None = None
-        self.records: list[CycleRecord] = []
+        self.records: deque[CycleRecord] = deque()
+        """The cycles the metrics panel covers (at most ``options.metrics_window_s`` of frame time)."""
+        self._records_dropped = False
         self.renders = 0
         self.last_render_s = 0.0
         self._metrics_cost = 0.0
@@ -267,7 +273,8 @@ class Dashboard:
 
     def clear_history(self) -> None:
         with self._lock:
-            self.records = []
+            self.records = deque()
+            self._records_dropped = False
         self.panels.clear_history()
 
     def _set_truth_visible(self, value: bool) -> None:
@@ -293,6 +300,9 @@ class Dashboard:
         rec = CycleRecord.from_snapshot(snapshot, truth)
         with self._lock:
             self.records.append(rec)
+            while rec.t - self.records[0].t > self.options.metrics_window_s:
+                self.records.popleft()
+                self._records_dropped = True
             self.panels.record(snapshot, truth, time.perf_counter())
 
     def update(self, snapshot: Snapshot, frame: Frame | None = None, truth: GroundTruth | None = None, *, record: bool = True,
@@ -336,7 +346,7 @@ class Dashboard:
 
     def _metrics(self) -> str:
         with self._lock:
-            records = list(self.records)
+            records, windowed = list(self.records), self._records_dropped
         if len(records) < 2:
             return "**Metrics so far:** -"
         try:
@@ -344,7 +354,7 @@ class Dashboard:
         except Exception as err:  # noqa: BLE001 - a metrics bug must not blank the dashboard
             log.exception("metrics failed")
             return f"**Metrics so far:** unavailable ({type(err).__name__})"
-        return metrics_markdown(m, len(records))
+        return metrics_markdown(m, len(records), window_s=self.options.metrics_window_s if windowed else None)
 
     def _render_loop(self) -> None:
         period = 1.0 / self.options.max_update_hz if self.options.max_update_hz > 0 else 0.0
