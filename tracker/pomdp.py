@@ -16,7 +16,9 @@ default is ``discount`` for every action).
 
 The lower bound of a node is the value of a *belief-based* default policy: the model maps a group
 of scenarios (the particles of one node) to one action for the whole group, so the rollout is a
-policy the agent could execute and its value is a valid lower bound (:func:`rollout_values`).
+policy the agent could execute and its value is a valid lower bound (:func:`rollout_values`);
+DESPOT splits each group by the observations of the rollout, as the reference does, so the
+policy acts on the particles consistent with what it has seen.
 """
 
 from __future__ import annotations
@@ -36,6 +38,12 @@ __all__ = [
     "categorical_from_uniform",
     "group_mode",
 ]
+
+
+_KEY_LIMIT = 1 << 62
+"""Bound on a packed (group, observation) key of :func:`rollout_values`."""
+_PAIR_TABLE_LIMIT = 1 << 20
+"""Most (group, observation) pairs renumbered through a table (no sort) in :func:`rollout_values`."""
 
 
 @runtime_checkable
@@ -177,6 +185,7 @@ def rollout_values(
     random_streams: np.ndarray,
     *,
     tail: bool = False,
+    split_by_observation: bool = False,
 ) -> np.ndarray:
     """Discounted return of the model's default policy from each row, rolled out in one batch.
 
@@ -184,6 +193,11 @@ def rollout_values(
     the batch as soon as they end. With ``tail=True`` the rollout stops after the streams' T steps
     and adds gamma^T ``model.tail_value(s_T)``, the exact value of a blind policy the model
     follows from there (so the sum stays the value of one executable policy, a valid lower bound).
+
+    With ``split_by_observation=True`` each group is split by the observation of every step, as
+    the reference DESPOT's ``DefaultPolicy::RecursiveValue`` partitions a node's particles: the
+    policy then acts on the particles consistent with what the rollout has observed (a policy over
+    histories, still executable); without it a group keeps the node's particles to the end.
 
     Args:
         model: the POMDP.
@@ -205,18 +219,35 @@ def rollout_values(
     has_terminal = model.has_terminal_states
     for t in range(horizon):
         actions = np.asarray(model.default_policy(s, g, num_groups), dtype=np.int64)[g]
-        s, r, _ = model.step(s, random_streams[rows, t], actions)
+        s, r, o = model.step(s, random_streams[rows, t], actions)
         values[rows] += scale * r
         scale *= step_discount[actions]
         if has_terminal:
             live = ~model.is_terminal(s)
             if not live.all():
-                rows, s, g, scale = rows[live], s[live], g[live], scale[live]
+                rows, s, g, scale, o = rows[live], s[live], g[live], scale[live], o[live]
                 if len(rows) == 0:
                     return values
+        if split_by_observation and t + 1 < horizon:
+            g, num_groups = _split_groups(g, num_groups, np.asarray(o, dtype=np.int64))
     if tail:
         values[rows] += scale * np.asarray(model.tail_value(s), dtype=np.float64)
     return values
+
+
+def _split_groups(groups: np.ndarray, num_groups: int, observations: np.ndarray) -> tuple[np.ndarray, int]:
+    """Renumber rows by (group, observation) pair, 0..G'-1; a pair table when small, else a sort."""
+    span = int(observations.max()) + 1 if len(observations) else 1
+    if num_groups * span <= _PAIR_TABLE_LIMIT:
+        key = groups * span + observations
+        present = np.bincount(key, minlength=num_groups * span) > 0
+        number = np.cumsum(present) - 1
+        return number[key], int(present.sum())
+    if num_groups * span < _KEY_LIMIT:
+        keys, inverse = np.unique(groups * span + observations, return_inverse=True)
+    else:  # too many (group, observation) pairs for one int64 key
+        keys, inverse = np.unique(np.stack([groups, observations], axis=1), axis=0, return_inverse=True)
+    return inverse.reshape(-1), len(keys)
 
 
 @dataclass

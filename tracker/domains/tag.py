@@ -18,8 +18,11 @@ wall leaves it in place. Discount 0.95.
 A state is one int64: robot_cell * 29 + opponent_cell, or TERMINAL = 841. All dynamics are tables
 indexed by (state, action), so :meth:`Tag.step` is a few gathers over the batch. The upper bound is
 the exact value of the fully observable MDP (value iteration once at construction); the default
-policy chases the most frequent opponent cell of a node's scenarios along a shortest path and tags
-on arrival.
+policy is the reference DESPOT's default for Tag (``MODE-MDP``): the MDP's optimal action in the
+mode state of a node's scenarios (the robot cell, which they share, and the most frequent opponent
+cell), which tags when the two meet. (Before, it moved along a shortest path to the mode cell; the
+MDP action also accounts for the opponent's moves away, and its rollouts are worth more: mean value
+-8.6 against -10.8 from 20 initial beliefs, split by observation, to depth 90.)
 """
 
 from __future__ import annotations
@@ -151,6 +154,7 @@ class Tag(ModelDefaults):
                             break
         self._first_move = first
         self._mdp_value = self._value_iteration()
+        self._mdp_action = self._mdp_q().argmax(axis=1)  # (states,) the MDP's optimal action (first of ties)
 
     # -- model interface ------------------------------------------------------------------------
     has_terminal_states = True
@@ -186,7 +190,7 @@ class Tag(ModelDefaults):
         return self._mdp_value[states]
 
     def default_policy(self, states, groups, num_groups):
-        """Per node: move along a shortest path to the most frequent opponent cell, Tag on arrival."""
+        """Per node: the MDP's optimal action in the mode state (robot cell, most frequent opponent cell)."""
         nc = self.num_cells
         counts = np.bincount(groups * (nc + 1) + self._opp_of[states], minlength=num_groups * (nc + 1)).reshape(num_groups, nc + 1)[:, :nc]
         mode = counts.argmax(axis=1)
@@ -194,9 +198,16 @@ class Tag(ModelDefaults):
         n_live = np.bincount(groups, weights=live, minlength=num_groups)
         # a node's scenarios share the robot cell (it is observed), so their mean is that cell
         robot = np.rint(np.bincount(groups, weights=live * self._rob_of[states], minlength=num_groups) / np.maximum(n_live, 1)).astype(np.int64)
-        return np.where(n_live > 0, self._first_move[robot, mode], TAG)
+        return np.where(n_live > 0, self._mdp_action[robot * nc + mode], TAG)
 
     # -- helpers --------------------------------------------------------------------------------
+    def _mdp_q(self) -> np.ndarray:
+        """Q(s, a) of the fully observable MDP from its value function, (states, 5)."""
+        prob = np.diff(np.concatenate([np.zeros((self.terminal + 1, 5, 1)), self._cum], axis=2), axis=2)
+        q = self._rew + self.discount * np.sum(prob * self._mdp_value[self._next], axis=2)
+        q[self.terminal] = 0.0
+        return q
+
     def _value_iteration(self, tol: float = 1e-9) -> np.ndarray:
         ns = self.terminal + 1
         v = np.zeros(ns)
