@@ -38,9 +38,9 @@ def test_the_share_is_shown_only_where_the_oracle_is_shown_better():
         results += [_trial("tie", m, seed, b + e, 100.0) for m, e in zip(("despot", "oracle-context", LEARNED_METHOD), noise)]
     rows = {(line.split(" | ")[0].strip("| "), line.split(" | ")[1]): line for line in context_lines(results) if line.startswith("| ")}
     gain_tr = rows[("gain", "TR")].split(" | ")
-    assert gain_tr[2].startswith("0.100") and gain_tr[3].startswith("0.200")
-    assert gain_tr[4].startswith("0.50")
+    assert gain_tr[2].startswith("0.100") and gain_tr[4].startswith("0.200")
+    assert float(gain_tr[3]) < 0.01 and gain_tr[5].startswith("0.50")  # Holm p of learned - bayes, then the share
     assert "no oracle advantage" in rows[("tie", "TR")]
     # Every trial failed at 100 s for all methods: no FT difference, so no share either.
-    assert rows[("gain", "FT restricted mean (s)")].split(" | ")[3].startswith("0 [0, 0]")
+    assert rows[("gain", "FT restricted mean (s)")].split(" | ")[4].startswith("0 [0, 0]")
     assert "no oracle advantage" in rows[("gain", "FT restricted mean (s)")]

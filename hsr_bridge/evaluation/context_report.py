@@ -32,7 +32,7 @@ from typing import Callable
 import numpy as np
 
 from ._report import _cap, _ft, _fmt, _rmst_rows, write_report
-from ._stats import CONFIDENCE, BOOTSTRAP_RESAMPLES, Interval, _rng, paired_difference
+from ._stats import BOOTSTRAP_RESAMPLES, CONFIDENCE, Interval, _rng, holm, paired_difference
 from ._sweep import load_shards
 from ._trial import TrialResult
 
@@ -102,10 +102,12 @@ def context_lines(results: list[TrialResult]) -> list[str]:
     """The report section: paired differences to despot with Bayes, and the recovered share."""
     lines = ["## Learned context: end to end", "",
              f"despot with the learned belief ({LEARNED_METHOD}) and with the true context ({ORACLE}), each minus despot "
-             f"with the Bayes belief ({BAYES}), paired over shared seeds: {CONFIDENCE:.0%} bootstrap intervals, not "
-             "corrected for multiplicity. Recovered share: (learned - bayes) / (oracle - bayes), shown where the "
-             "oracle - bayes interval shows the oracle better.", "",
-             "| scenario | criterion | learned - bayes | oracle - bayes | recovered share | pairs |", "|---|---|---|---|---|---|"]
+             f"with the Bayes belief ({BAYES}), paired over shared seeds: {CONFIDENCE:.0%} bootstrap intervals; the "
+             "learned - bayes p-values Holm-corrected over the rows of this table. Recovered share: (learned - bayes) / "
+             "(oracle - bayes), shown where the oracle - bayes interval shows the oracle better.", "",
+             "| scenario | criterion | learned - bayes | Holm p | oracle - bayes | recovered share | pairs |",
+             "|---|---|---|---|---|---|---|"]
+    rows: list[tuple[str, float]] = []
     k = 0
     for scenario in dict.fromkeys(r.scenario for r in results):
         cells = [_per_seed(results, scenario, m) for m in (BAYES, LEARNED_METHOD, ORACLE)]
@@ -125,8 +127,10 @@ def context_lines(results: list[TrialResult]) -> list[str]:
             if (ob.low > 0.0) if better > 0 else (ob.high < 0.0):  # the oracle is better: a gain to recover
                 share = _fmt(recovered_share(bayes, learned, oracle, f, seed=k + 2), 2).rsplit(" (n=", 1)[0]
             k += 3
-            lines.append(f"| {scenario} | {label} | {_fmt(lb, digits).rsplit(' (n=', 1)[0]} | "
-                         f"{_fmt(ob, digits).rsplit(' (n=', 1)[0]} | {share} | {len(seeds)} |")
+            rows.append((f"| {scenario} | {label} | {_fmt(lb, digits).rsplit(' (n=', 1)[0]} | {{p}} | "
+                         f"{_fmt(ob, digits).rsplit(' (n=', 1)[0]} | {share} | {len(seeds)} |", lb.p_value))
+    adjusted = holm([p for _, p in rows]) if rows else []
+    lines += [row.format(p=f"{p:.3g}") for (row, _), p in zip(rows, adjusted)]
     return lines + ["", "Positive differences favour the first method, except ART (s), where lower is better.", ""]
 
 
