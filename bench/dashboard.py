@@ -26,24 +26,19 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing
-import re
-import socket
 import sys
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-from urllib.parse import urlparse
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-_T_TEXT = re.compile(rb"t = (-?\d+\.\d) s")
-"""The simulated time of the cycle a message shows, in the dashboard's Rate line (``t = 12.3 s``)."""
-_HEADER_BYTES = 16
-"""viser's window header: decompressed and compressed msgpack sizes, 8 bytes each (little endian)."""
+from webui._wire import connect_viewer, shown_time, window_payload  # noqa: E402
+
 _RECV_POLL_S = 0.2
 """A viewer waits at most this long in one ``recv`` before checking whether it should stop."""
 _CONNECT_TIMEOUT_S = 30.0
@@ -115,41 +110,19 @@ class Viewer:
                 self.stats.samples = []
         return s
 
-    def _connect(self) -> Any:
-        import viser
-        from websockets.sync.client import connect
-
-        sock = None
-        if self._rcvbuf is not None:
-            u = urlparse(self.url)
-            sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self._rcvbuf)  # before connect: sets the window
-            sock.connect((u.hostname, u.port))
-        # No keepalive pings from this side: a browser's viser client sends none, and a viewer that stops
-        # reading would otherwise time out its own pings and leave by itself.
-        return connect(self.url, sock=sock, subprotocols=[f"viser-v{viser.__version__}"], max_size=None,
-                       max_queue=self._max_queue, ping_interval=None)
-
     def _run(self) -> None:
         import msgspec
         import zstandard
 
-        from viser._messages import ViewerCameraMessage
-
         unzip = zstandard.ZstdDecompressor()
         try:
-            ws = self._ws = self._connect()
+            ws = self._ws = connect_viewer(self.url, rcvbuf=self._rcvbuf, max_queue=self._max_queue, camera=self._camera)
         except Exception as err:  # noqa: BLE001 - reported in the stats
             self.stats.close_reason = f"connect failed: {type(err).__name__}: {err}"
             self.stats.closed_at = time.monotonic()
             return
         self.stats.connected_at = time.monotonic()
         try:
-            if self._camera:
-                msg = ViewerCameraMessage(wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.0, 0.0, 5.0), fov=1.0, near=0.01,
-                                          far=100.0, image_height=720, image_width=1280, look_at=(0.0, 0.0, 0.0),
-                                          up_direction=(0.0, 0.0, 1.0))
-                ws.send(msgspec.msgpack.encode(msg.as_serializable_dict()))
             while not self._stop.is_set():
                 if self.stalled.is_set():
                     self._stop.wait(_RECV_POLL_S)
@@ -171,23 +144,19 @@ class Viewer:
             ws.close()
 
     def _count(self, data: bytes, now: float, unzip: Any, msgspec: Any) -> None:
-        inner_len = int.from_bytes(data[:8], "little")
-        comp_len = int.from_bytes(data[8:_HEADER_BYTES], "little")
-        inner = unzip.decompress(data[_HEADER_BYTES:_HEADER_BYTES + comp_len], max_output_size=inner_len)
-        shown = _T_TEXT.findall(inner)
+        inner = window_payload(data, unzip)
+        t = shown_time(inner)
         with self._lock:
             s = self.stats
             if s.messages == 0 and not np.isfinite(s.first_message_at):
                 s.first_message_at = now
             s.messages += 1
             s.nbytes += len(data)
-            if shown:
-                t = shown[-1].decode()
-                if t != self._last_t:
-                    self._last_t = t
-                    s.fresh += 1
-                    sent = float(msgspec.msgpack.decode(inner).get("timestampSec", now))
-                    s.samples.append((now, t, now - sent))
+            if t is not None and t != self._last_t:
+                self._last_t = t
+                s.fresh += 1
+                sent = float(msgspec.msgpack.decode(inner).get("timestampSec", now))
+                s.samples.append((now, t, now - sent))
 
 
 def _pool_main(conn: Any, url: str) -> None:

@@ -14,16 +14,13 @@ disturbance with its count over a window of the same length without it, in the s
 from __future__ import annotations
 
 import logging
-import re
 import socket
 import threading
 import time
-from urllib.parse import urlparse
 
 import pytest
 
-import viser
-
+from webui._wire import connect_viewer, shown_time, window_payload
 from webui.demo import build_demo
 
 WINDOW_S = 5.0
@@ -44,7 +41,6 @@ STUCK_POLL_S = 0.1
 STUCK_TIMEOUT_S = 30.0
 """How long the kernel's buffers for the stalled viewer may take to fill (a few MB at about 380 KB/s of
 updates; about 8 s here)."""
-_T_TEXT = re.compile(rb"t = (-?\d+\.\d) s")
 
 
 class Viewer:
@@ -90,26 +86,9 @@ class Viewer:
         return sorted({t for at, t in list(self.shown) if t0 <= at < t1})
 
     def _run(self) -> None:
-        import msgspec
-        from viser._messages import ViewerCameraMessage
-        from websockets.sync.client import connect
-
-        sock = None
-        if self._rcvbuf is not None:
-            u = urlparse(self.url)
-            sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self._rcvbuf)   # before connect
-            sock.connect((u.hostname, u.port))
         try:
-            # No keepalive pings from this side (a browser's viser client sends none): a stalled viewer
-            # would otherwise time out its own pings and leave by itself.
-            with connect(self.url, sock=sock, subprotocols=[f"viser-v{viser.__version__}"], max_size=None,
-                         max_queue=self._max_queue, ping_interval=None) as ws:
+            with connect_viewer(self.url, rcvbuf=self._rcvbuf, max_queue=self._max_queue) as ws:
                 self._sock = ws.socket
-                camera = ViewerCameraMessage(wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.0, 0.0, 5.0), fov=1.0, near=0.01,
-                                             far=100.0, image_height=600, image_width=800, look_at=(0.0, 0.0, 0.0),
-                                             up_direction=(0.0, 0.0, 1.0))
-                ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
                 while not self._stop.is_set():
                     if self.stalled.is_set():
                         self._stop.wait(0.05)
@@ -119,11 +98,9 @@ class Viewer:
                     except TimeoutError:
                         continue
                     now = time.monotonic()
-                    inner_len, comp_len = int.from_bytes(data[:8], "little"), int.from_bytes(data[8:16], "little")
-                    inner = self._unzip.decompress(data[16:16 + comp_len], max_output_size=inner_len)
-                    shown = _T_TEXT.findall(inner)
-                    if shown:
-                        self.shown.append((now, float(shown[-1])))
+                    shown = shown_time(window_payload(data, self._unzip))
+                    if shown is not None:
+                        self.shown.append((now, float(shown)))
                     self.messages += 1
         except Exception as err:  # noqa: BLE001 - the test checks it
             if not self._stop.is_set():
