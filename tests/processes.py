@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -35,3 +36,20 @@ def wait_for(cond, timeout_s: float, *procs: subprocess.Popen, poll_s: float = 0
             return True
         time.sleep(poll_s)
     return False
+
+
+def ros_child_env(ros_env: dict[str, str]) -> dict[str, str]:
+    """The environment of a child process on a test's ROS domain: this one's, with ``ros_env`` (the
+    domain id and localhost discovery) instead of the deprecated ROS_LOCALHOST_ONLY, unbuffered output."""
+    env = dict(os.environ)
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env.update(ros_env)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def join_ros_domain(monkeypatch, ros_env: dict[str, str]) -> None:
+    """Put this process on the test's ROS domain too (for in-process nodes), on this machine only."""
+    for k, v in ros_env.items():
+        monkeypatch.setenv(k, v)
+    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
-from processes import activetrack, stop, wait_for  # noqa: E402
+from processes import activetrack, join_ros_domain, ros_child_env, stop, wait_for  # noqa: E402
 
 from hsr_bridge.ros.spinning import SpinningNode  # noqa: E402
 
@@ -35,14 +35,6 @@ DETECTED_CYCLES = 10
 """Cycles with the target detected that each phase (before the kill, after the restart) must show."""
 ABSENT_S = 2.5
 """How long the fake HSR stays dead."""
-
-
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    env.update(ROS_ENV)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
 
 
 def _snapshots(log: Path) -> list:
@@ -93,10 +85,8 @@ def test_agent_stops_reconnects_and_resumes_when_the_fake_hsr_is_killed_and_rest
 
     params = load_params(PARAMS)
     log = tmp_path / "run.mcap"
-    env = _env()
-    for k, v in ROS_ENV.items():  # the in-process listener joins the same domain, on this machine only
-        monkeypatch.setenv(k, v)
-    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    env = ros_child_env(ROS_ENV)
+    join_ros_domain(monkeypatch, ROS_ENV)  # the in-process listener joins the test's domain too
     listener = _TwistListener(params.topics.cmd_vel)
     fakes = [subprocess.Popen(activetrack(*FAKE_ARGS), cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)]
     agent = subprocess.Popen(activetrack("run", "--ros", "--params", str(PARAMS), "--world", "lab", "--no-dashboard",

@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 import pytest
-from processes import activetrack, stop, wait_for  # noqa: E402
+from processes import activetrack, join_ros_domain, ros_child_env, stop, wait_for  # noqa: E402
 
 from hsr_bridge.ros.spinning import SpinningNode  # noqa: E402
 
@@ -46,14 +46,6 @@ HELD_S = 1.5
 """How long each stop is held (teleop still pressed, or the executor still driving) before Resume."""
 
 Twist4 = tuple[float, float, float, float]
-
-
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    env.update(ROS_ENV)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
 
 
 def _moving(tw: Twist4) -> bool:
@@ -176,12 +168,10 @@ def test_stop_holds_against_teleop_and_planner_until_resume(tmp_path, monkeypatc
     from tracker.types import Command
     from webui.run_ros import STARTUP_STOP_REASON, build_parser, start_session
 
-    for k, v in ROS_ENV.items():  # the in-process run and the bus join the test's domain, on this machine only
-        monkeypatch.setenv(k, v)
-    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    join_ros_domain(monkeypatch, ROS_ENV)  # the in-process run and the bus join the test's domain too
     params = load_params(PARAMS)
     bus = _Bus(params)
-    fake = subprocess.Popen(activetrack(*FAKE_ARGS), cwd=REPO, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    fake = subprocess.Popen(activetrack(*FAKE_ARGS), cwd=REPO, env=ros_child_env(ROS_ENV), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     log = tmp_path / "run.mcap"
     args = build_parser().parse_args(["--ros", "--params", str(PARAMS), "--world", "lab", "--port", "0", "--seed", "4",
                                       "--log", str(log)])
@@ -268,7 +258,7 @@ def test_killed_run_stops_the_base_by_its_timeout_and_a_restart_waits_for_resume
     monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
     params = load_params(PARAMS)
     bus = _Bus(params)
-    env = _env()
+    env = ros_child_env(ROS_ENV)
     fake = subprocess.Popen(activetrack(*FAKE_ARGS), cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     run_args = ("run", "--ros", "--params", str(PARAMS), "--world", "lab", "--no-dashboard", "--seed", "4", "--duration", "120")
     first = subprocess.Popen(activetrack(*run_args, "--autostart"), cwd=REPO, env=env,
