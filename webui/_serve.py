@@ -1,17 +1,21 @@
 """Serve a dashboard: open its viser server on a checked address, keep the command alive until Ctrl+C.
 
-Shared by the serving commands (demo, replay, run).
+Shared by the serving commands (demo, replay, run); the run log's options and its failure callback
+are those of the commands that drive a robot (demo, run).
 """
 
 from __future__ import annotations
 
+import argparse
 import socket
+import threading
 import time
 from typing import Any
 
 from tracker.types import InvalidInputError
 
-__all__ = ["DEFAULT_PORT", "check_address", "open_server", "serve_until_interrupted"]
+__all__ = ["DEFAULT_PORT", "check_address", "open_server", "serve_until_interrupted", "add_log_options",
+           "check_log_options", "on_log_failure"]
 
 DEFAULT_PORT = 8080
 """The dashboard's port when none is asked for; when it is busy, viser takes the next free one."""
@@ -81,3 +85,32 @@ def serve_until_interrupted(exit_after: float | None) -> None:
             time.sleep(0.2)
     except KeyboardInterrupt:
         pass
+
+
+def add_log_options(parser: argparse.ArgumentParser, *, log_help: str) -> None:
+    """``--log RUN.mcap``, ``--no-camera-preview`` and ``--stop-on-log-failure`` (``log_help``: what ``--log`` does)."""
+    parser.add_argument("--log", default=None, metavar="RUN.mcap", help=log_help)
+    parser.add_argument("--no-camera-preview", action="store_true",
+                        help="with --log, keep no camera preview in the log (by default a few small JPEG frames a second, "
+                             "which may show people)")
+    parser.add_argument("--stop-on-log-failure", action="store_true",
+                        help="with --log, stop the robot and exit (status 1) when the run log cannot be written "
+                             "(by default the run goes on unlogged, with an error line and a dashboard notice)")
+
+
+def check_log_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse ``--stop-on-log-failure`` without ``--log`` (the parser's one-line error, exit 2)."""
+    if args.stop_on_log_failure and not args.log:
+        parser.error("--stop-on-log-failure needs --log")
+
+
+def on_log_failure(line: str, *, agent: Any, dashboard: Any, stop: bool, stopped: threading.Event) -> None:
+    """The run log's failure callback of a command that drives a robot (the error line is already in the
+    terminal): with ``stop``, the agent's latched stop (a zero command at once) and ``stopped`` set, which
+    ends the command; a notice on the dashboard (when there is one) either way."""
+    if stop:
+        agent.request_stop("the run log cannot be written")
+        stopped.set()
+    if dashboard is not None:
+        what = "the robot was stopped" if stop else "the run goes on without a log"
+        dashboard.notify(f"Run log failed: {what}", line)

@@ -49,7 +49,7 @@ from tracker.config import TrackerConfig
 from tracker.context_learned import add_context_option, apply_context_option
 from tracker.decision import METHODS
 
-from ._serve import open_server
+from ._serve import add_log_options, check_log_options, on_log_failure, open_server
 
 __all__ = ["DemoApp", "DemoSimulation", "DEMO_TOUR", "DEMO_SLOT_S", "build_demo", "available", "main"]
 
@@ -219,13 +219,10 @@ class DemoApp:
     """Set when a run log failure stopped the run (with ``stop_on_log_failure``)."""
 
     def on_log_failure(self, line: str) -> None:
-        """The run log's failure callback: tell the operator on the dashboard; with ``stop_on_log_failure``,
-        stop the robot (the agent's latched stop: a zero command at once) and end the run."""
-        if self.stop_on_log_failure:
-            self.runner.agent.request_stop("the run log cannot be written")
-            self.log_stopped.set()
-        what = "the robot was stopped" if self.stop_on_log_failure else "the run goes on without a log"
-        self.dashboard.notify(f"Run log failed: {what}", line)
+        """The run log's failure callback (:func:`webui._serve.on_log_failure`): a notice on the dashboard;
+        with ``stop_on_log_failure``, the robot stopped and :meth:`serve` ended."""
+        on_log_failure(line, agent=self.runner.agent, dashboard=self.dashboard, stop=self.stop_on_log_failure,
+                       stopped=self.log_stopped)
 
     def serve(self, exit_after: float | None = None) -> None:
         """Block until Ctrl+C, ``exit_after`` seconds, or a run log failure that stops the run."""
@@ -401,13 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_context_option(p, compare=True)
     p.add_argument("--sensing", choices=PROFILE_NAMES, default=PROFILE_NAMES[0],
                    help="simulated sensing: realistic or ideal (the filter's own sensor model)")
-    p.add_argument("--log", default=None, metavar="RUN.mcap", help="record the run for `activetrack replay`")
-    p.add_argument("--no-camera-preview", action="store_true",
-                   help="with --log, keep no camera preview in the log (by default a few small JPEG frames a second, "
-                        "which may show people)")
-    p.add_argument("--stop-on-log-failure", action="store_true",
-                   help="with --log, stop the robot and exit (status 1) when the run log cannot be written "
-                        "(by default the run goes on unlogged, with an error line and a dashboard notice)")
+    add_log_options(p, log_help="record the run for `activetrack replay`")
     p.add_argument("--token", default=os.environ.get("ACTIVETRACK_TOKEN") or None,
                    help="operator token: browsers must enter it to operate (STOP excepted); default: $ACTIVETRACK_TOKEN")
     p.add_argument("--insecure", action="store_true",
@@ -420,8 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(list(argv) if argv is not None else None)
-    if args.stop_on_log_failure and not args.log:
-        parser.error("--stop-on-log-failure needs --log")
+    check_log_options(parser, args)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("websockets").setLevel(logging.WARNING)
     config = apply_context_option(TrackerConfig.load(args.config) if args.config else TrackerConfig(), args.context,

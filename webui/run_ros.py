@@ -46,6 +46,7 @@ from typing import Any, Sequence
 from tracker._cli import CommandParser, seconds, seed
 from tracker.context_learned import add_context_option, apply_context_option
 from tracker.decision import METHODS
+from webui._serve import add_log_options, check_log_options, on_log_failure
 
 __all__ = ["main", "build_parser", "RosSession", "start_session"]
 
@@ -58,12 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default=None, help="tracker config TOML (default: paper defaults)")
     add_context_option(p, compare=True)
     p.add_argument("--no-dashboard", action="store_true", help="run headless")
-    p.add_argument("--log", default=None, metavar="RUN.mcap", help="write the run log here")
-    p.add_argument("--no-camera-preview", action="store_true",
-                   help="keep no camera preview in the run log (by default a few small JPEG frames a second; they may show people)")
-    p.add_argument("--stop-on-log-failure", action="store_true",
-                   help="with --log, stop the robot and exit (status 1) when the run log cannot be written "
-                        "(by default the run goes on unlogged, with an error line and a dashboard notice)")
+    add_log_options(p, log_help="write the run log here")
     p.add_argument("--duration", type=seconds, default=None, metavar="S", help="stop after S seconds (default: run until Ctrl+C)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the agent's random generator")
     p.add_argument("--method", choices=METHODS, default=None, help="decision method (default: the config's, despot)")
@@ -101,15 +97,10 @@ class RosSession:
         """Set when a run log failure stopped the run (``--stop-on-log-failure``)."""
 
     def on_log_failure(self, line: str) -> None:
-        """The run log's failure callback: with ``stop_on_failure``, the latched stop (a zero twist at once) and the
-        end of the run; a notice on the dashboard either way (the error line is already in the terminal)."""
-        stop = self.writer is not None and self.writer.options.stop_on_failure
-        if stop:
-            self.runner.agent.request_stop("the run log cannot be written")
-            self.log_stopped.set()
-        if self.dashboard is not None:
-            what = "the robot was stopped" if stop else "the run goes on without a log"
-            self.dashboard.notify(f"Run log failed: {what}", line)
+        """The run log's failure callback (:func:`webui._serve.on_log_failure`): with ``stop_on_failure``, the
+        latched stop and the end of the run; a notice on the dashboard either way."""
+        on_log_failure(line, agent=self.runner.agent, dashboard=self.dashboard,
+                       stop=self.writer is not None and self.writer.options.stop_on_failure, stopped=self.log_stopped)
 
     def close(self) -> None:
         """Stop the loop, stop the base, close the log and the dashboard."""
@@ -239,8 +230,7 @@ def _report_topics(session: RosSession, wait_s: float) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(list(argv) if argv is not None else None)
-    if args.stop_on_log_failure and not args.log:
-        parser.error("--stop-on-log-failure needs --log")
+    check_log_options(parser, args)
     if not args.ros:
         print("activetrack run: only the ROS 2 backend exists; pass --ros (the simulator runs with `activetrack demo`)", file=sys.stderr)
         return 2
