@@ -45,7 +45,7 @@ import numpy as np
 from .config import TrackerConfig
 from .kinematics import camera_poses, look_at_angles, wrap_angle
 from .people import person_occluders
-from .sensor import visible
+from .sensor import occluded, visible
 from .types import Action, CameraIntrinsics, Context, InvalidInputError, Occluder
 
 __all__ = ["ActionModels", "TakenTargetBelief", "build_action_models", "travel_time", "crossing_time"]
@@ -245,39 +245,50 @@ def build_action_models(
     scan = _scan_views(q, intrinsics, config)
     scan_pose = camera_poses(scan, head)
 
+    # Every view that sees through the same occluders (the standing people and what stays) in one call:
+    # Track's, ActiveMove's and, with nobody known, Search's scan; over the particles and the spread at once.
+    shared = [track_pose] + ([goal_pose] if goal_pose is not None else []) + ([scan_pose] if approach_pose is None else [])
+    shared_poses = np.concatenate(shared)
+    scan_row = 1 + int(goal_pose is not None)
+    track_origin = track_pose[0, :3, 3]
+
     def sights(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(sight, hit time) (3, M) of each action for target positions ``points`` (M, 3)."""
         m = len(points)
         sight, hit = np.zeros((_NUM_ACTIONS, m)), np.zeros((_NUM_ACTIONS, m))
-        seen_now = visible(points, track_pose, intrinsics, config.sensor, static + tuple(boxes))[0]
-        seen_later = visible(points, track_pose, intrinsics, config.sensor, static + standing)[0] & ~seen_now
-        wait = np.zeros(m)
+        seen = visible(points, shared_poses, intrinsics, config.sensor, static + standing)
+        # Track: seen now unless a walking person is in the way; seen once the last of them has crossed.
+        track = seen[0]
+        blocked_for = np.zeros(m)
+        in_way = np.zeros(m, dtype=bool)
         for box, t_clear in walking:
-            blocked = seen_later & ~visible(points, track_pose, intrinsics, config.sensor, (box,))[0]
-            wait = np.where(blocked, np.maximum(wait, t_clear), wait)
-        sight[Action.TRACK] = seen_now | seen_later
-        hit[Action.TRACK] = confirm_s + np.where(seen_now, 0.0, wait)
+            hidden = track & occluded(points, track_origin, (box,))[0]
+            in_way |= hidden
+            blocked_for = np.where(hidden, np.maximum(blocked_for, t_clear), blocked_for)
+        sight[Action.TRACK] = track
+        hit[Action.TRACK] = confirm_s + np.where(in_way, blocked_for, 0.0)
         if goal_pose is not None:
-            sight[Action.ACTIVE_MOVE] = visible(points, goal_pose, intrinsics, config.sensor, static + standing)[0]
+            sight[Action.ACTIVE_MOVE] = seen[1]
             hit[Action.ACTIVE_MOVE] = drive + confirm_s
         if approach_pose is not None:
             sight[Action.SEARCH] = visible(points, approach_pose, intrinsics, config.sensor, static)[0]
             hit[Action.SEARCH] = arrive + ex.search_sweep_period_s / 2.0 + confirm_s
         else:
-            seen = visible(points, scan_pose, intrinsics, config.sensor, static + standing)
-            first = np.where(seen.any(axis=0), seen.argmax(axis=0), 0)
-            ahead = sight[Action.TRACK].astype(bool) & (hit[Action.TRACK] <= ex.search_look_first_s + confirm_s)
-            sight[Action.SEARCH] = seen.any(axis=0) | ahead
+            scanned = seen[scan_row:]
+            first = np.where(scanned.any(axis=0), scanned.argmax(axis=0), 0)
+            ahead = track & (hit[Action.TRACK] <= ex.search_look_first_s + confirm_s)
+            sight[Action.SEARCH] = scanned.any(axis=0) | ahead
             turn = np.abs(wrap_angle(scan[first, 2] - q[2])) / max(ex.search_scan_rate, 1e-9)
             hit[Action.SEARCH] = np.where(ahead, hit[Action.TRACK], ex.search_look_first_s + turn + confirm_s)
         return sight, hit
 
-    sight, hit = sights(x)
     fail = np.array([ex.look_duration_s, ex.action_timeout_s,
                      min(drive + ex.look_duration_s, ex.action_timeout_s) if goal_pose is not None else 0.0])
     lattice, lattice_w = _spread_lattice(estimate, config) if spread is None or spread.points is None else (
         spread.points, spread.weights)
-    lattice_sight, lattice_hit = sights(lattice)
+    both, both_hit = sights(np.concatenate([x, lattice]))
+    sight, hit = both[:, :len(x)], both_hit[:, :len(x)]
+    lattice_sight, lattice_hit = both[:, len(x):], both_hit[:, len(x):]
     carried, carried_time = None, 0.0
     if approach_pose is not None:
         carried = float(visible(spot[None], approach_pose, intrinsics, config.sensor, static)[0, 0])
