@@ -73,7 +73,7 @@ class DepthCamera:
         """(3, H W) optical-frame ray directions, one row per component: R @ this gives each map-frame
         component as one contiguous image (the same products as rays @ R^T, row by row)."""
         self._aabbs: dict = {}
-        """Primitive -> (lower, upper): the static world's boxes are worked out once."""
+        """Primitive -> (lower, upper) of the last frame's primitives (:meth:`_bounds`)."""
 
     def ray_directions(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Map-frame direction components (H, W) of every pixel ray for a camera pose T_map_camera."""
@@ -82,16 +82,22 @@ class DepthCamera:
         return d[0].reshape(h, w), d[1].reshape(h, w), d[2].reshape(h, w)
 
     def _bounds(self, primitives: list[tuple[int, Primitive]]) -> tuple[np.ndarray, np.ndarray]:
-        """(K, 3) lower and upper corners of the primitives' bounding boxes (cached per primitive)."""
-        cache = self._aabbs
-        if len(cache) > 4096:  # moving primitives are new objects every frame
-            cache.clear()
+        """(K, 3) lower and upper corners of the primitives' bounding boxes.
+
+        The cache keeps the boxes of the last frame's primitives only: the static world's recur and
+        are worked out once, a moving primitive is a new object every frame and is dropped a frame
+        later (a cache that kept them filled and emptied itself, which fragmented the allocator's
+        arenas over a run of hours).
+        """
+        last, cache = self._aabbs, {}
         boxes = []
         for _, prim in primitives:
-            b = cache.get(prim)
+            b = last.get(prim)
             if b is None:
-                b = cache[prim] = aabb(prim)
+                b = aabb(prim)
+            cache[prim] = b
             boxes.append(b)
+        self._aabbs = cache
         return np.array([b[0] for b in boxes]), np.array([b[1] for b in boxes])
 
     def _rects(self, pose: np.ndarray, lowers: np.ndarray, uppers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
