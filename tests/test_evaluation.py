@@ -79,6 +79,27 @@ def test_the_command_refuses_a_missing_scenario_in_one_line(tmp_path, capsys):
     assert len(err) == 1 and err[0].startswith("activetrack eval:") and "nowhere.toml" in err[0]
 
 
+def test_duration_caps_every_trial_and_a_resumed_sweep_keeps_its_own(tmp_path, capsys):
+    # mixed runs 600 s and occlusion 60 s by their files; --duration 3 makes every trial 3 s of frames
+    out = tmp_path / "short"
+    args = ["--scenarios", "mixed", "occlusion", "--methods", "passive", "--trials", "1", "--out", str(out)]
+    assert eval_main(args + ["--duration", "3"]) == 0
+    rows = json.loads((out / "trials.json").read_text())
+    assert {r["scenario"] for r in rows} == {"mixed", "occlusion"}
+    period = 1.0 / TrackerConfig().camera.perception_rate
+    assert all(3.0 <= r["sim_s"] <= 3.0 + 2 * period for r in rows), [r["sim_s"] for r in rows]
+    capsys.readouterr()
+    # the same folder resumed with another duration (or the files' own) mixes nothing: one line, exit 2
+    for other in (["--duration", "4"], []):
+        assert eval_main(args + other + ["--resume"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "trial duration 3 s" in err[0], err
+    assert eval_main(args + ["--duration", "3", "--resume"]) == 0  # its own duration: nothing left to run
+    with pytest.raises(SystemExit) as exit_:
+        eval_main(args + ["--duration", "0"])
+    assert exit_.value.code == 2 and "seconds > 0" in capsys.readouterr().err
+
+
 def _folder(path, rows):
     path.mkdir()
     (path / "trials.json").write_text(json.dumps(rows))

@@ -8,6 +8,7 @@ Examples::
     activetrack eval --report-only --out docs/results  # the report of the shards on disk so far
     activetrack eval --backend ray --address auto      # on a running Ray cluster
     activetrack eval --scenarios occlusion my_scene.toml --methods despot table --trials 30
+    activetrack eval --scenarios mixed out_of_fov --methods despot table --trials 10 --seed 1000 --duration 120
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from tracker._cli import CommandParser, count, seed
+from tracker._cli import CommandParser, count, positive_seconds, seed
 from tracker.config import ConfigError, TrackerConfig
 from tracker.context_learned import add_context_option, apply_context_option
 from tracker.decision import METHODS
@@ -39,6 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--methods", nargs="+", choices=METHODS, help="decision methods; default: the preset's")
     p.add_argument("--trials", type=count, help="seeds per scenario and method (all cells); default: the preset's")
     p.add_argument("--seed", type=seed, default=0, help="seed of the first trial; trial k uses seed + k")
+    p.add_argument("--duration", type=positive_seconds, default=None, metavar="S",
+                   help="simulated seconds of every trial, in place of each scenario's own duration and the preset's caps "
+                        "(shorter runs for development; a resumed sweep keeps its duration)")
     p.add_argument("--sensing", choices=PROFILE_NAMES, default="realistic", help="the simulator's sensing profile")
     p.add_argument("--budget", choices=("trials", "wall"), default="trials",
                    help="planner budget per decision: 'trials' (planner.evaluation_trials, reproducible) "
@@ -59,14 +63,14 @@ def build_parser() -> argparse.ArgumentParser:
 def _preset(args: argparse.Namespace) -> tuple[str, Preset]:
     name = "quick" if args.quick else args.preset
     preset = PRESETS[name]
-    if args.scenarios or args.methods or args.trials:
+    if args.scenarios or args.methods or args.trials or args.duration is not None:
         preset = Preset(
             trials=args.trials or preset.trials,
             primary_trials=None if args.trials else preset.primary_trials,
             scenarios=tuple(args.scenarios or preset.scenarios),
             methods=tuple(args.methods or preset.methods),
-            duration_s=preset.duration_s,
-            caps_s=preset.caps_s,
+            duration_s=preset.duration_s if args.duration is None else args.duration,
+            caps_s=preset.caps_s if args.duration is None else {},
         )
     return name, preset
 

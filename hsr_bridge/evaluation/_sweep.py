@@ -199,6 +199,10 @@ def load_shards(folder: Path) -> tuple[list[SweepHeader], list[TrialResult]]:
     return headers, results
 
 
+def _duration_text(duration_s: float | None) -> str:
+    return "of the scenario file" if duration_s is None else f"{duration_s:g} s"
+
+
 def run_sweep(
     shards: list[Shard],
     *,
@@ -215,8 +219,8 @@ def run_sweep(
     """Run the shards not on disk yet, writing each as it finishes; returns every trial of the sweep.
 
     Raises:
-        ValueError: ``out`` holds shards of another configuration, sensing profile or budget, or
-            shards without ``resume``.
+        ValueError: ``out`` holds shards of another configuration, sensing profile, budget or trial
+            duration, or shards without ``resume``.
     """
     for scenario in {s.scenario for s in shards}:
         load_scenario(scenario)  # a missing or malformed scenario file stops the sweep before it starts
@@ -228,11 +232,18 @@ def run_sweep(
     if existing and not resume:
         raise ValueError(f"{folder} already holds {len(existing)} shards: pass --resume to continue that sweep, "
                          "or choose another --out")
+    planned = {s.file_name: s for s in shards}
     for path in existing:
-        other = SweepHeader(**json.loads(path.read_text())["header"])
+        data = json.loads(path.read_text())
+        other = SweepHeader(**data["header"])
         if not header.compatible(other):
             raise ValueError(f"{path.name} was run with another configuration, sensing profile or budget "
                              f"({other.config_hash}/{other.sensing}/{other.budget}, now {header.config_hash}/{sensing}/{budget})")
+        wanted = planned.get(path.name)
+        ran = data["shard"].get("duration_s")
+        if wanted is not None and ran != wanted.duration_s:
+            raise ValueError(f"{path.name} was run with the trial duration {_duration_text(ran)}, now "
+                             f"{_duration_text(wanted.duration_s)}: resume with the sweep's own duration, or choose another --out")
     todo = [s for s in shards if not (folder / s.file_name).exists()]
     bar = _Progress(sum(s.stop - s.start for s in todo), enabled=progress)
     done = lambda shard, rows: (_write_shard(folder / shard.file_name, header, shard, rows), bar.add(shard))  # noqa: E731
