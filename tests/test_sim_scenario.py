@@ -361,3 +361,23 @@ def test_shipped_worlds_and_scenarios_load():
     for name in ("occlusion", "disappearance", "out_of_fov", "mixed", "people_open_space"):
         s = load_scenario(name)
         assert s.events or s.mixed is not None
+
+
+def test_the_camera_keeps_the_boxes_of_the_last_frame_only_while_people_walk():
+    # passersby: people cross the view every few seconds, so moving primitives are new objects each
+    # frame; the camera's box cache must hold no more than one frame's primitives (a cache of every
+    # primitive ever seen grew to thousands of entries and fragmented memory over long runs), and the
+    # static world's boxes must still be reused (the same tuple object frame after frame).
+    scen = load_scenario("passersby")
+    sim = SimulatedHSR(load_world(scen.world), scen, CFG, seed=0)
+    sim.observe()
+    static = [p for _, p in sim.primitives()][0]
+    first = sim.camera._aabbs[static]
+    sizes = []
+    for _ in range(60):
+        sim.command(Command())
+        sim.observe()
+        sizes.append(len(sim.camera._aabbs))
+        assert len(sim.camera._aabbs) <= len(sim.primitives())
+    assert sim.camera._aabbs[static] is first
+    assert max(sizes) == min(sizes)  # no growth over 6 s with people about
