@@ -129,7 +129,7 @@ class Tag(ModelDefaults):
         self._opp_of = np.where(states_all == self.terminal, nc, states_all % nc)
         self._rob_of = np.where(states_all == self.terminal, 0, states_all // nc)
         self._obs_of = np.where(states_all == self.terminal, 2, (states_all // nc == states_all % nc).astype(np.int64))
-        # shortest-path first moves between cells (BFS distances)
+        # shortest-path distances between cells (BFS)
         dist = np.full((nc, nc), 10**6, np.int64)
         for t in range(nc):
             dist[t, t] = 0
@@ -144,15 +144,6 @@ class Tag(ModelDefaults):
                             nf.append(m)
                 frontier = nf
         self.distance = dist  # symmetric
-        first = np.full((nc, nc), TAG, np.int64)
-        for r in range(nc):
-            for t in range(nc):
-                if r != t:
-                    for a in range(4):
-                        if dist[t, move[r, a]] == dist[t, r] - 1:
-                            first[r, t] = a
-                            break
-        self._first_move = first
         self._mdp_value = self._value_iteration()
         self._mdp_action = self._mdp_q().argmax(axis=1)  # (states,) the MDP's optimal action (first of ties)
 
