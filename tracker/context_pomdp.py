@@ -60,7 +60,7 @@ from .config import TrackerConfig
 from .despot import Despot, DespotOptions
 from .pomcp import Pomcp, PomcpOptions
 from .context import NUM_OBSERVATIONS, ContextObservationModel, ContextTransitionModel, decode_theta
-from .pomdp import ModelDefaults, categorical_from_uniform
+from .pomdp import ModelDefaults, categorical_from_uniform, unit_interval
 from .types import Action, Context, InvalidInputError, WorldMap
 
 __all__ = [
@@ -108,8 +108,8 @@ class ContextRewardModel:
     step_discount: np.ndarray
     step_length: np.ndarray
 
-    def reward(self, contexts: np.ndarray, next_contexts: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """(B,) r(s, a, c') of each row, s the view-context (:func:`view_contexts`)."""
+    def reward(self, contexts: np.ndarray, next_contexts: np.ndarray, actions: int | np.ndarray) -> np.ndarray:
+        """(B,) r(s, a, c') of each row, s the view-context (:func:`view_contexts`); one action or (B,)."""
         kept = (actions == _TRACK) & (contexts == _IN_VIEW) & (next_contexts == _VISIBLE)
         gain = self.psi * self.info_gain[actions] + np.where(kept, self.reward_visible * self.step_length[actions], 0.0)
         return self.step_discount[actions] * gain
@@ -228,25 +228,31 @@ class ContextPOMDP(ModelDefaults):
         """(3,) gamma_a: each action discounts what follows by its expected duration (semi-MDP)."""
         return self._step_discount
 
-    def move_robot(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """Robot cell after each completed action (Track / Search / ActiveMove), (B, 2)."""
-        robot = states[:, 1:3].astype(np.float64)
-        target = states[:, 3:5].astype(np.float64)
-        # Track: approach the target to within track_cells
-        delta = robot - target
-        dist = np.hypot(delta[:, 0], delta[:, 1])
-        scale = np.where(dist > self.track_cells, self.track_cells / np.maximum(dist, 1e-9), 1.0)
-        track = np.rint(target + delta * scale[:, None])
-        new = robot.copy()
-        new = np.where((actions == _TRACK)[:, None], track, new)
-        if len(self.person_cells):
-            d = np.hypot(robot[:, None, 0] - self.person_cells[None, :, 0], robot[:, None, 1] - self.person_cells[None, :, 1])
+    def move_robot(self, states: np.ndarray, actions: int | np.ndarray) -> np.ndarray:
+        """Robot cell after each completed action (Track / Search / ActiveMove), (B, 2).
+
+        ``actions`` is one action for every row, or (B,) one per row.
+        """
+        single = np.ndim(actions) == 0  # then only that action's move is computed
+        chosen = {int(actions)} if single else {_TRACK, _SEARCH, _ACTIVE_MOVE}
+        start = states[:, 1:3].astype(np.float64)
+        new = start
+        if _TRACK in chosen:  # approach the target to within track_cells
+            target = states[:, 3:5].astype(np.float64)
+            delta = start - target
+            dist = np.hypot(delta[:, 0], delta[:, 1])
+            scale = np.where(dist > self.track_cells, self.track_cells / np.maximum(dist, 1e-9), 1.0)
+            track = np.rint(target + delta * scale[:, None])
+            new = track if single else np.where((actions == _TRACK)[:, None], track, new)
+        if _SEARCH in chosen and len(self.person_cells):  # to the nearest known person
+            d = np.hypot(start[:, None, 0] - self.person_cells[None, :, 0], start[:, None, 1] - self.person_cells[None, :, 1])
             nearest = self.person_cells[np.argmin(d, axis=1)].astype(np.float64)
-            new = np.where((actions == _SEARCH)[:, None], nearest, new)
-        if self.q_star_cell is not None:
-            new = np.where((actions == _ACTIVE_MOVE)[:, None], self.q_star_cell[None, :].astype(np.float64), new)
+            new = nearest if single else np.where((actions == _SEARCH)[:, None], nearest, new)
+        if _ACTIVE_MOVE in chosen and self.q_star_cell is not None:  # to q*
+            goal = np.broadcast_to(self.q_star_cell.astype(np.float64), new.shape)
+            new = goal if single else np.where((actions == _ACTIVE_MOVE)[:, None], goal, new)
         lim = np.array(self.grid_shape) - 1
-        return np.clip(new, 0, lim).astype(np.int64)
+        return np.minimum(np.maximum(new, 0), lim).astype(np.int64)
 
     def feature_probabilities(self, states: np.ndarray) -> np.ndarray:
         """p(theta_i = 1 | s) for each row, (B, 4), from the shared observation model; d of eq. 32
@@ -257,9 +263,9 @@ class ContextPOMDP(ModelDefaults):
     def step(self, states, random_numbers, action):
         """g(s, a, phi): context by T_k(c, a, .), robot cell by the action, Theta by p(Theta | s')."""
         states = np.asarray(states, np.int64)
-        a = np.broadcast_to(np.asarray(action, np.int64), (len(states),))
-        c2, u = categorical_from_uniform(self._cum_transition[states[:, 5], a, view_contexts(states)],
-                                         np.asarray(random_numbers, np.float64))
+        a = int(action) if np.ndim(action) == 0 else np.asarray(action, np.int64)  # one for all rows, or (B,)
+        now = view_contexts(states)
+        c2, u = categorical_from_uniform(self._cum_transition[states[:, 5], a, now], np.asarray(random_numbers, np.float64))
         nxt = states.copy()
         nxt[:, 0] = c2
         nxt[:, 6] = c2 == _VISIBLE  # a target reached Visible is in the view that found it
@@ -269,9 +275,8 @@ class ContextPOMDP(ModelDefaults):
         for i in range(4):  # four features, each drawn from the residual of the same random number
             bit = u < p[:, i]
             obs |= bit.astype(np.int64) << i
-            u = np.where(bit, u / p[:, i], (u - p[:, i]) / (1.0 - p[:, i]))
-            u = np.clip(u, 0.0, np.nextafter(1.0, 0.0))
-        return nxt, self.rewards.reward(view_contexts(states), c2, a), obs
+            u = unit_interval(np.where(bit, u / p[:, i], (u - p[:, i]) / (1.0 - p[:, i])))
+        return nxt, self.rewards.reward(now, c2, a), obs
 
     def observation_probability(self, observations, states, action):
         """p(Theta | s') = prod_i p(theta_i | s') (after eq. 31)."""

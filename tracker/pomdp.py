@@ -36,6 +36,7 @@ __all__ = [
     "BeliefDepletedError",
     "rollout_values",
     "categorical_from_uniform",
+    "unit_interval",
     "group_mode",
 ]
 
@@ -145,6 +146,15 @@ class BeliefDepletedError(RuntimeError):
     """No particle of a belief is consistent with an observation."""
 
 
+BELOW_ONE = float(np.nextafter(1.0, 0.0))
+"""The largest double below 1: uniform numbers live in [0, BELOW_ONE]."""
+
+
+def unit_interval(u: np.ndarray) -> np.ndarray:
+    """``u`` clipped to [0, 1), as ``np.clip(u, 0, BELOW_ONE)`` but without its per-call overhead."""
+    return np.minimum(np.maximum(u, 0.0), BELOW_ONE)
+
+
 def categorical_from_uniform(cumulative: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Draw one category per row from cumulative probabilities with a given uniform number.
 
@@ -158,12 +168,13 @@ def categorical_from_uniform(cumulative: np.ndarray, u: np.ndarray) -> tuple[np.
         several draws (the trick of the reference DESPOT models).
     """
     n = cumulative.shape[1]
-    idx = np.minimum((u[:, None] >= cumulative).sum(axis=1), n - 1)
-    hi = np.take_along_axis(cumulative, idx[:, None], axis=1)[:, 0]
-    lo = np.where(idx > 0, np.take_along_axis(cumulative, np.maximum(idx - 1, 0)[:, None], axis=1)[:, 0], 0.0)
+    idx = np.minimum((u[:, None] >= cumulative).sum(axis=1), n - 1).astype(np.int64, copy=False)
+    rows = np.arange(len(idx))
+    hi = cumulative[rows, idx]
+    lo = np.where(idx > 0, cumulative[rows, np.maximum(idx - 1, 0)], 0.0)
     width = hi - lo
     residual = np.where(width > 0, (u - lo) / np.where(width > 0, width, 1.0), 0.0)
-    return idx.astype(np.int64), np.clip(residual, 0.0, np.nextafter(1.0, 0.0))
+    return idx, unit_interval(residual)
 
 
 def group_mode(values: np.ndarray, groups: np.ndarray, num_groups: int, num_values: int, *, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
