@@ -68,7 +68,7 @@ def test_the_compared_estimator_never_changes_the_agents_actions_particles_or_be
     assert np.abs(beliefs - shadows).max() > 0.05  # the other estimator, not a copy
     if estimator == "learned":
         # The Bayes belief the learned one runs inside it (one of its inputs) is the compared one, on the same inputs.
-        assert np.array_equal(agent.context.features.bayes.belief, agent.shadow_context.belief)
+        assert np.array_equal(agent.served.context.features.bayes.belief, agent.served.shadow_context.belief)
 
 
 def test_a_fault_in_the_compared_estimator_switches_it_off_with_a_note_and_the_cycle_goes_on():
@@ -78,14 +78,14 @@ def test_a_fault_in_the_compared_estimator_switches_it_off_with_a_note_and_the_c
     agent = TrackerAgent(CFG, world=world.world_map(), seed=0, method="table")
     # A second Bayes belief as the compared one: the fault path without torch (a real comparison of a
     # Bayes run is the learned belief).
-    agent.shadow_context = ShadowContext("bayes", ContextEstimator(CFG.context, CFG.sensor))
+    agent.served.shadow_context = ShadowContext("bayes", ContextEstimator(CFG.context, CFG.sensor))
     snap = agent.step(sim.observe())
     assert snap.shadow_context_estimator == "bayes" and np.allclose(snap.shadow_context_belief, snap.context_belief)
 
     def broken(*_args, **_kw):
         raise InvalidInputError("boom")
 
-    agent.shadow_context.context.step = broken
+    agent.served.shadow_context.context.step = broken
     sim.command(snap.command)
     snap = agent.step(sim.observe())
     assert any(e.startswith("context comparison (bayes) stopped") and "boom" in e for e in snap.events), snap.events

@@ -195,8 +195,8 @@ def test_the_committed_model_plugs_into_an_agent_episode_with_a_valid_belief():
     world = load_world(scen.world)
     sim = SimulatedHSR(world, scen, config, seed=0)
     agent = TrackerAgent(config, world=world.world_map(), seed=0, method="table")
-    assert isinstance(agent.context, LearnedContext)
-    assert agent.context.model.spec["left_out_scenario"] not in agent.context.model.spec["train_scenarios"]
+    assert isinstance(agent.served.context, LearnedContext)
+    assert agent.served.context.model.spec["left_out_scenario"] not in agent.served.context.model.spec["train_scenarios"]
     beliefs = []
     for _ in range(15):
         snap = agent.step(sim.observe())
@@ -204,7 +204,7 @@ def test_the_committed_model_plugs_into_an_agent_episode_with_a_valid_belief():
         beliefs.append(snap.context_belief)
     b = np.array(beliefs)
     assert np.all(np.isfinite(b)) and np.all(b >= 0.0) and np.allclose(b.sum(axis=1), 1.0)
-    assert np.array_equal(b[-1], agent.context.belief)  # the snapshot (and the motion mixture) carry the learned belief
+    assert np.array_equal(b[-1], agent.served.context.belief)  # the snapshot (and the motion mixture) carry the learned belief
 
 
 def test_a_dataset_episode_has_one_row_per_cycle_with_labels_from_the_ground_truth():

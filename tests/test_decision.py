@@ -57,8 +57,8 @@ def _occlusion(method: str, seed: int = 0, **kw):
 
 def test_the_agent_holds_still_when_the_table_says_irrecoverable():
     sim, agent = _occlusion("table")
-    agent.context.declare(Context.IRRECOVERABLE)  # the belief's most likely context, before the frame's evidence
-    agent.context.step = lambda *a, **k: agent.context.belief  # keep it there
+    agent.served.context.declare(Context.IRRECOVERABLE)  # the belief's most likely context, before the frame's evidence
+    agent.served.context.step = lambda *a, **k: agent.served.context.belief  # keep it there
     snap = agent.step(sim.observe())
     assert snap.action is None and snap.command.is_base_zero and snap.action_status == "idle"
 

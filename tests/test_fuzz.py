@@ -454,10 +454,10 @@ def _new_agent():
 
 
 def _assert_sane(agent, snap=None) -> None:
-    b = np.asarray(agent.context.belief)
+    b = np.asarray(agent.served.context.belief)
     assert b.shape == (4,) and np.all(np.isfinite(b)) and abs(b.sum() - 1.0) < 1e-6, b
-    if agent.filter is not None:
-        pos, w = agent.filter.belief.positions, agent.filter.belief.weights()
+    if agent.served.filter is not None:
+        pos, w = agent.served.filter.belief.positions, agent.served.filter.belief.weights()
         assert np.all(np.isfinite(pos)) and np.all(np.isfinite(w)) and abs(float(np.sum(w)) - 1.0) < 1e-6
     if snap is not None:
         c = snap.command

@@ -1,7 +1,8 @@
 """The tracking agent: one cycle per perception frame, from camera frame to robot command.
 
 One call of :meth:`TrackerAgent.step` is the README's pipeline ("How it works"), each stage a
-module that owns its state:
+module that owns its state. Stages 1-3 are each target's (:class:`~tracker.target.TargetTrack`),
+the rest the agent's, for the target it serves:
 
 1. perception (:mod:`tracker.features`): Theta from the frame (eq. 28-31), the detection gate,
    the sighting history, the person who took the target (:mod:`tracker.people`) and the
@@ -23,32 +24,28 @@ from any thread; they are validated at once and applied at the start of the next
 
 from __future__ import annotations
 
-import math
 import time
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
-from .action_models import TakenTargetBelief
 from .config import TrackerConfig
-from .context import ContextBelief
-from .context_learned import ShadowContext, agent_signals, make_context_belief, make_shadow_context
-from .decision import DecisionInput, Method, method_spec, motion_belief
+from .decision import DecisionInput, Method, method_spec
 from .executors import Executor, ExecutorInput, make_executor
-from .features import DetectionGate, FeatureExtractor, Features, OcclusionEvidence, Sightings
-from .information import in_view_share
+from .features import Features
 from .kinematics import camera_pose
-from .motion import MotionContext, VelocityEstimate, keep_in_world
-from .occluders import SceneOccluders
 from .operator import OVERRIDE_ACTIONS, OperatorEvent, OperatorInputs
-from .particles import ParticleBelief, ParticleFilter
-from .people import PersonTracks, TakerTracker, person_occluders
+from .people import PersonTracks, person_occluders
 from .safety import SafetyLayer, is_limit_note
 from .snapshot import ActionStatus, Override, Snapshot
+from .target import TargetTrack
 from .types import Action, Command, Context, Frame, Occluder, WorldMap
 from .view_selection import ViewPlanner
 
-__all__ = ["TrackerAgent", "OperatorEvent", "Method"]
+__all__ = ["TrackerAgent", "OperatorEvent", "Method", "DEFAULT_TARGET"]
+
+DEFAULT_TARGET = "target"
+"""The name of the one target an agent tracks unless told otherwise."""
 
 
 class TrackerAgent:
@@ -62,9 +59,11 @@ class TrackerAgent:
             ``config.planner.method``.
         context_truth: the true context of the frame being processed, for a method whose context
             belief is the oracle's (``oracle-context``, the evaluation's; the simulator knows it).
+        targets: the names of the targets tracked, the served one first.
 
     Raises:
-        ValueError: an unknown method, or an oracle method without ``context_truth``.
+        ValueError: an unknown method, an oracle method without ``context_truth``, or target names
+            that are empty, repeated or not strings.
         ContextModelError: the learned context belief is chosen or compared (``context.estimator``,
             ``context.compare``) and torch or a usable model file is missing.
     """
@@ -78,6 +77,7 @@ class TrackerAgent:
         seed: int | None = None,
         method: Method | None = None,
         context_truth: Callable[[], Context] | None = None,
+        targets: Sequence[str] = (DEFAULT_TARGET,),
     ) -> None:
         self.config = config
         self.world = world
@@ -85,6 +85,10 @@ class TrackerAgent:
         spec = method_spec(self.method)
         if spec.context == "oracle" and context_truth is None:
             raise ValueError(f"decision method {self.method!r} reads the true context: give context_truth (evaluation only)")
+        names = tuple(targets)
+        if not names or any(not isinstance(n, str) or not n for n in names) or len(set(names)) != len(names):
+            raise ValueError(f"targets must be one or more distinct non-empty names, got {names!r}")
+        self._target_names = names
         self._context_truth = context_truth if spec.context == "oracle" else None
         self._rng = rng if rng is not None else np.random.default_rng(seed)
         self.operator = OperatorInputs(config.agent, world)
@@ -96,29 +100,28 @@ class TrackerAgent:
 
     def _reset_state(self) -> None:
         cfg = self.config
-        self.extractor = FeatureExtractor(cfg.context, cfg.head)
-        self.gate = DetectionGate(cfg.agent, cfg.sensor.detection_variance)
-        self.sightings = Sightings(cfg.executor.success_frames)
-        self.taker = TakerTracker(cfg.agent)
+        # Each target after the first draws from a stream of its own: tracking more targets never
+        # shifts the first one's draws or the view selection's.
+        streams = [self._rng, *self._rng.spawn(len(self._target_names) - 1)]
+        self.targets: dict[str, TargetTrack] = {
+            name: TargetTrack(name, cfg, world=self.world, rng=rng, context_truth=self._context_truth)
+            for name, rng in zip(self._target_names, streams)
+        }
+        self.served: TargetTrack = self.targets[self._target_names[0]]
         self.crowd = PersonTracks(cfg.agent)
-        self.spread = TakenTargetBelief(cfg)
-        self.evidence = OcclusionEvidence(cfg)
-        self.velocity = VelocityEstimate(cfg.motion, cfg.agent.velocity_smoothing)
-        # Bayes (eq. 22-23), learned (a GRU; torch loaded only then) or the oracle's: cfg.context.estimator.
-        self.context: ContextBelief = make_context_belief(cfg, truth=self._context_truth,
-                                                          signals=lambda: agent_signals(self))
-        # context.compare: the other estimator on the same inputs, for the snapshot only (never read back).
-        self.shadow_context: ShadowContext | None = make_shadow_context(cfg, signals=lambda: agent_signals(self))
         self.views = ViewPlanner(cfg, self.world, self._rng)
-        self.filter: ParticleFilter | None = None
         self._last_t: float | None = None
         self._action: Action | None = None
         self._executor: Executor | None = None
         self._status: ActionStatus = "idle"
-        self._failed = False
         self._prev_context: Context | None = None
         self.last_snapshot: Snapshot | None = None
         self.operator.note_robot(None, None)
+
+    @property
+    def failed(self) -> bool:
+        """The served target was declared Irrecoverable (the base holds still until the operator resumes)."""
+        return self.served.failed
 
     # ------------------------------------------------------- operator inputs
     @property
@@ -171,12 +174,10 @@ class TrackerAgent:
 
     def _resume(self) -> None:
         self.safety.resume()
-        if self._failed:
-            self._failed = False
-            self.sightings.restart_clock(self._last_t)
-            self.context.reset()
-            if self.shadow_context is not None:
-                self.shadow_context.reset()
+        failed = [track for track in self.targets.values() if track.failed]
+        for track in failed:
+            track.recover(self._last_t)
+        if failed:
             self._action = None
 
     # ------------------------------------------------------------ the cycle
@@ -192,82 +193,35 @@ class TrackerAgent:
         self.operator.note_robot(frame.t, q)
         events: list[str] = []
 
-        # 1. perception: features (eq. 28-31), bad detections/depth dropped with a reason.
-        features = self.gate.apply(self.extractor.extract(frame), None if self.filter is None else self.filter.belief)
-        events.extend(features.rejected)
-        seen_people = np.asarray(features.people, dtype=np.float64).reshape(-1, 3)
+        # 1-3. each target: features (eq. 28-31), bad detections/depth dropped with a reason, then
+        # its sightings, context belief (eq. 22-23, 27) and particles (eq. 3-6, 13).
+        sensed = {name: track.sense(frame) for name, track in self.targets.items()}
+        for features in sensed.values():
+            events.extend(features.rejected)
+        seen_people = np.asarray(sensed[self.served.name].people, dtype=np.float64).reshape(-1, 3)  # the frame's, alike for every target
         people = person_occluders(seen_people, cfg.agent)
         passersby = self.crowd.update(seen_people, frame.t)
-        last_seen_point = self.sightings.last_seen_point
-        confirmed = self.sightings.update(features, frame.t)
-        taker = self.taker.update(features.people, frame.t, last_seen_point=last_seen_point, confirmed=confirmed)
-        pf = self._filter_for(frame, features)
         pose = camera_pose(q, cfg.head)
         markers = self.operator.markers
-        with_depth = frame.depth is not None
-        # Share of the Visible prediction this view could see (eq. 13's f(q), occlusion aware):
-        # a miss says little about Visible where a target that keeps moving (eq. 35) would be
-        # outside the view, as after a fast move out of it.
-        visible_prediction = ParticleBelief(pf.belief.positions + self.velocity.velocity * dt, pf.belief.log_weights)
-        in_view = in_view_share(visible_prediction, pose, frame.intrinsics, cfg.sensor,
-                                self._scene(markers, people).for_view(with_depth_image=with_depth), depth=frame.depth)
-        features = self.evidence.update(features, estimate=pf.estimate(), pose=pose, frame=frame, markers=markers,
-                                        last_seen=self.sightings.last_seen_point)
-        self.spread.update(seen=features.target, anchor=self.sightings.last_seen_point, pose=pose,
-                           intrinsics=frame.intrinsics, occluders=tuple(self.world.obstacles) + markers)
-        theta = features.as_array()
-
-        # 2. context belief (eq. 22-23, 27).
-        completed = self._status in ("succeeded", "failed")
-        target_distance = None
-        if features.target_point is not None:
-            target_distance = float(np.linalg.norm(np.asarray(features.target_point) - pose[:3, 3]))
-        in_view_share_m = None if features.target else float(np.clip(in_view, cfg.context.min_in_view, 1.0))
-        self.context.step(theta, self._action, completed, target_distance=target_distance, in_view=in_view_share_m)
-        shadow = self.shadow_context
-        if shadow is not None:  # after the deciding belief, on the same inputs; its faults only make a note
-            note = shadow.step(theta, self._action, completed, target_distance=target_distance, in_view=in_view_share_m)
-            if note:
-                events.append(note)
-
-        # 3. particles: predict with the context mixture (eq. 3-6), update with eq. 13.
-        self.velocity.update(features.target_point, frame.t, dt, seen=features.target)
-        scene = self._scene(markers, people)
-        mctx = MotionContext(
-            velocity=self.velocity.velocity,
-            occluder_points=scene.occluder_points(),
-            camera_position=pose[:3, 3].copy(),
-            people=taker,
-            last_estimate=pf.estimate(),
-        )
-        pf.predict(motion_belief(self.policy, self.context.belief), dt, mctx)
-        keep_in_world(pf.belief.positions, self.world, cfg.motion)
-        pf.update(pose, frame.intrinsics, target_point=features.target_point,
-                  occluders=scene.for_view(with_depth_image=with_depth), depth=frame.depth)
-        if pf.last_warning:
-            events.append(pf.last_warning)
-        estimate = pf.estimate()
-
-        # Failure mode: not re-located within the timeout -> Irrecoverable, stop.
-        if not self._failed and frame.t - self.sightings.last_seen_t > cfg.context.irrecoverable_timeout_s:
-            self._failed = True
-            events.append(f"target not found for {cfg.context.irrecoverable_timeout_s:.0f} s: Irrecoverable, stopping")
-        if self._failed:
-            self.context.declare(Context.IRRECOVERABLE)
-            if shadow is not None:
-                shadow.declare(Context.IRRECOVERABLE)
+        updates = {name: track.update(frame, sensed[name], pose=pose, dt=dt, markers=markers, people=people,
+                                      action=self._action, status=self._status, policy=self.policy, events=events)
+                   for name, track in self.targets.items()}
+        served = self.served
+        now = updates[served.name]
+        pf = served.filter
+        shadow = served.shadow_context
 
         # 4. decision, 5. executor -> command -> safety.
-        command = self._act(frame, q, features, estimate, scene.all, taker, passersby, completed, events)
+        command = self._act(frame, q, now.features, now.estimate, now.scene.all, now.taker, passersby, now.completed, events)
 
         snap = Snapshot(
             t=frame.t,
             q=frame.q,
             particles=pf.belief.positions.astype(np.float32),
             weights=pf.belief.weights(),
-            estimate=estimate,
-            context_belief=self.context.belief.copy(),
-            theta=theta,
+            estimate=now.estimate,
+            context_belief=served.context.belief.copy(),
+            theta=now.theta,
             action=self._action,
             action_status=self._status,
             override=self.operator.override,
@@ -276,12 +230,12 @@ class TrackerAgent:
             candidate_utility=self.views.utility,
             command=command,
             detections=tuple(frame.detections),
-            occluders=scene.all,
+            occluders=now.scene.all,
             cycle_latency_s=time.perf_counter() - wall0,
             stopped=self.safety.stopped,
-            failed=self._failed,
+            failed=self.failed,
             events=tuple(events),
-            taker=taker.copy(),
+            taker=now.taker.copy(),
             relocation=self.policy.explanation[0].copy(),
             shadow_context_belief=None if shadow is None else shadow.belief,
             shadow_context_estimator=None if shadow is None or shadow.context is None else shadow.estimator,
@@ -290,30 +244,12 @@ class TrackerAgent:
         return snap
 
     # ------------------------------------------------------------ its stages
-    def _filter_for(self, frame: Frame, features: Features) -> ParticleFilter:
-        """The particle filter, created at the first frame around its detection or the initial guess."""
-        if self.filter is None:
-            if features.target_point is not None:
-                mean = np.asarray(features.target_point, dtype=np.float64)
-                cov = self.config.sensor.detection_variance
-            else:
-                q = frame.q
-                ahead, height = self.config.agent.initial_guess
-                mean = np.array([q.x + ahead * math.cos(q.theta), q.y + ahead * math.sin(q.theta), height])
-                cov = self.config.agent.initial_variance
-            self.filter = ParticleFilter(self.config, self._rng, initial_mean=mean, initial_cov=cov)
-        return self.filter
-
-    def _scene(self, markers: tuple[Occluder, ...], people) -> SceneOccluders:
-        return SceneOccluders(world=tuple(self.world.obstacles), markers=markers, estimated=self.evidence.estimated,
-                              people=people)
-
     def _act(self, frame: Frame, q: np.ndarray, features: Features, estimate: np.ndarray,
              occluders: tuple[Occluder, ...], taker: np.ndarray, passersby: np.ndarray, completed: bool,
              events: list[str]) -> Command:
         """Replan if due, step the action's executor, apply overrides and the safety layer."""
         cfg = self.config
-        belief = self.context.belief
+        belief = self.served.context.belief
         most_likely = Context(int(np.argmax(belief)))
         context_changed = most_likely != self._prev_context and belief[most_likely] >= cfg.agent.context_change_confidence
         replan = (
@@ -327,7 +263,7 @@ class TrackerAgent:
         inp = ExecutorInput(t=frame.t, q=q, features=features, estimate=estimate, q_star=self.views.q_star,
                             people=taker, world=self.world)
         planner_failed = False
-        if self._failed or self.operator.override == "stop":
+        if self.failed or self.operator.override == "stop":
             command, self._status = Command.stop(), "idle"
         else:
             if replan:
@@ -373,10 +309,11 @@ class TrackerAgent:
     def _decide(self, frame: Frame, q: np.ndarray, features: Features, estimate: np.ndarray,
                 occluders: tuple[Occluder, ...], taker: np.ndarray, passersby: np.ndarray) -> Action | None:
         """The operator's forced action, else the policy's (None: hold still)."""
-        inp = DecisionInput(q=q, target_seen=features.target, context_belief=self.context.belief,
-                            belief=self.filter.belief, estimate=estimate, people=taker, intrinsics=frame.intrinsics,
+        served = self.served
+        inp = DecisionInput(q=q, target_seen=features.target, context_belief=served.context.belief,
+                            belief=served.filter.belief, estimate=estimate, people=taker, intrinsics=frame.intrinsics,
                             occluders=occluders, world=self.world, views=self.views, passersby=passersby,
-                            spread=self.spread)
+                            spread=served.spread)
         forced = OVERRIDE_ACTIONS.get(self.operator.override)
         if forced is not None:
             if forced == Action.ACTIVE_MOVE:

@@ -52,7 +52,6 @@ __all__ = [
     "ContextFeatures",
     "ContextModel",
     "LearnedContext",
-    "agent_signals",
     "config_hash",
     "load_context_model",
     "save_context_model",
@@ -101,7 +100,7 @@ class ContextModelError(InvalidInputError):
 
 @dataclass(frozen=True)
 class ContextSignals:
-    """What the learned belief reads from the agent each cycle besides the arguments of ``step``.
+    """What the learned belief reads from its target (:class:`tracker.target.TargetTrack`) each cycle besides the arguments of ``step``.
 
     Attributes:
         t: the frame's time (s), None before the first frame.
@@ -114,18 +113,6 @@ class ContextSignals:
     last_seen_t: float | None = None
     status: str = "idle"
     spread: float | None = None
-
-
-def agent_signals(agent: Any) -> ContextSignals:
-    """The :class:`ContextSignals` of a :class:`tracker.agent.TrackerAgent` in the middle of its cycle."""
-    spread = None
-    pf = agent.filter
-    if pf is not None:
-        w = pf.belief.weights()
-        xy = pf.belief.positions[:, :2]
-        mean = w @ xy
-        spread = float(math.sqrt(max(float(w @ np.sum((xy - mean) ** 2, axis=1)), 0.0)))
-    return ContextSignals(t=agent._last_t, last_seen_t=agent.sightings.last_seen_t, status=agent._status, spread=spread)
 
 
 def config_hash(config: TrackerConfig) -> str:

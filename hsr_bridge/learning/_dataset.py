@@ -29,7 +29,7 @@ import numpy as np
 from tracker.agent import TrackerAgent
 from tracker.config import TrackerConfig
 from tracker.context import ContextBelief
-from tracker.context_learned import FEATURE_NAMES, FEATURE_VERSION, ContextFeatures, agent_signals, config_hash
+from tracker.context_learned import FEATURE_NAMES, FEATURE_VERSION, ContextFeatures, config_hash
 from tracker.types import Action, Context, InvalidInputError
 
 from ..evaluation._truth import true_context
@@ -88,8 +88,9 @@ def record_episode(scenario: str, method: str, seed: int, *, config: TrackerConf
     sim = SimulatedHSR(world, scen, config, seed=seed, sensing=sensing)
     agent = TrackerAgent(config, world=world.world_map(), seed=seed, method=method,
                          context_truth=lambda: true_context(sim.ground_truth()))
-    recorder = _Recorder(agent.context, ContextFeatures(config, lambda: agent_signals(agent)))
-    agent.context = recorder
+    track = agent.served
+    recorder = _Recorder(track.context, ContextFeatures(config, track.signals))
+    track.context = recorder
     labels: list[int] = []
     times: list[float] = []
     t0 = None
