@@ -8,6 +8,11 @@ Three kinds, chosen by :class:`DetectorConfig.kind`:
   class names for the target and for people come from the config.
 - ``color``: HSV thresholds per label, for the fake HSR whose rendered RGB has flat colours.
 
+With several targets (the tracker's ``targets.names``), each front end's ``targets`` list names
+them: ``[name, marker id]``, ``[name, class name]`` or ``[name, [[h, s, v], [h, s, v]]]``. Each
+target detection then carries its target's name (:attr:`tracker.types.Detection.target`); with
+the list empty, the one target's detections carry none.
+
 Every detection whose box has valid depth also gets a 3D ``point`` in ``map``: the median depth
 in the centre of the box, back-projected through the intrinsics and the camera pose
 (the ``z_t`` of the sensor model, eq. 13). cv2 is imported inside functions only.
@@ -50,7 +55,9 @@ class ArucoConfig:
     dictionary: str = "DICT_4X4_50"
     """Name of an OpenCV predefined dictionary (``cv2.aruco.DICT_*``)."""
     target_id: int = 0
-    """Marker id stuck on the target."""
+    """Marker id stuck on the target (one target; not used when ``targets`` is given)."""
+    targets: tuple[tuple[str, int], ...] = ()
+    """Several targets: ``[name, marker id]`` pairs, e.g. ``[[cup, 3], [keys, 7]]``."""
     person_ids: tuple[int, ...] = ()
     """Marker ids worn by people (optional)."""
     object_ids: tuple[int, ...] = ()
@@ -66,7 +73,9 @@ class OnnxConfig:
     class_names: tuple[str, ...] = ()
     """Class names in the model's output order (e.g. the 80 COCO names)."""
     target_class: str = ""
-    """Class name of the target (must be in ``class_names``)."""
+    """Class name of the target (must be in ``class_names``; not used when ``targets`` is given)."""
+    targets: tuple[tuple[str, str], ...] = ()
+    """Several targets: ``[name, class name]`` pairs, e.g. ``[[cup, cup], [keys, cell phone]]``."""
     person_class: str = "person"
     """Class name of people ("" to ignore people)."""
     object_classes: tuple[str, ...] = ()
@@ -91,7 +100,10 @@ class ColorConfig:
     """
 
     target_hsv: tuple[tuple[int, int, int], tuple[int, int, int]] | tuple = ((95, 150, 40), (110, 255, 255))
-    """Target colour range (default: the simulator's blue bottle, RGB (30, 140, 220))."""
+    """Target colour range (default: the simulator's blue bottle, RGB (30, 140, 220); not used when
+    ``targets`` is given)."""
+    targets: tuple[tuple[str, tuple[tuple[int, int, int], tuple[int, int, int]]], ...] = ()
+    """Several targets: ``[name, [[h, s, v], [h, s, v]]]`` pairs, one colour range each."""
     person_hsv: tuple[tuple[int, int, int], tuple[int, int, int]] | tuple = ((172, 120, 40), (8, 255, 255))
     """Person colour range (default: the simulator's red people, RGB (200, 80, 70); wraps through 0)."""
     object_hsv: tuple[tuple[int, int, int], tuple[int, int, int]] | tuple = ((17, 160, 60), (23, 255, 255))
@@ -99,7 +111,7 @@ class ColorConfig:
     min_area_px: int = 6
     """Blobs with fewer pixels are ignored."""
     max_targets: int = 1
-    """Largest blobs reported as the target (1: the biggest only)."""
+    """Largest blobs reported as each target (1: the biggest only)."""
 
 
 @dataclass(frozen=True)
@@ -161,17 +173,37 @@ def point_from_depth(bbox: Sequence[float], depth: np.ndarray, intrinsics: Camer
     return float(p[0]), float(p[1]), float(p[2])
 
 
+Labelled = tuple[str, "str | None"]
+"""A detector output's label and, for a target of several, its name."""
+
+
+def _labelled(targets: Sequence[tuple[str, Any]], single: Any, key: str) -> list[tuple[Any, Labelled]]:
+    """What each named target is detected by, or the one unnamed target's (``single``).
+
+    Raises:
+        DetectorConfigError: a target name that is empty, not a string, or repeated.
+    """
+    if not targets:
+        return [(single, ("target", None))]
+    names = [name for name, _ in targets]
+    if any(not isinstance(n, str) or not n.strip() for n in names) or len(set(names)) != len(names):
+        raise DetectorConfigError(f"detector.{key}.targets: target names must be distinct non-empty names, got {names!r}")
+    return [(by, ("target", name)) for name, by in targets]
+
+
 class _PointMixin:
     depth_window: float = 0.5
     min_depth: float = 0.1
 
-    def _with_points(self, raw: list[tuple[str, tuple[float, float, float, float], float]], depth, intrinsics, camera_pose) -> tuple[Detection, ...]:
+    def _with_points(self, raw: list[tuple[Labelled, tuple[float, float, float, float], float]], depth, intrinsics,
+                     camera_pose) -> tuple[Detection, ...]:
         out = []
-        for label, bbox, score in raw:
+        for (label, name), bbox, score in raw:
             point = None
             if depth is not None and intrinsics is not None and camera_pose is not None:
                 point = point_from_depth(bbox, depth, intrinsics, camera_pose, window=self.depth_window, min_depth=self.min_depth)
-            out.append(Detection(label=label, bbox=tuple(float(b) for b in bbox), score=float(np.clip(score, 0.0, 1.0)), point=point))
+            out.append(Detection(label=label, bbox=tuple(float(b) for b in bbox), score=float(np.clip(score, 0.0, 1.0)),
+                                 point=point, target=name))
         return tuple(out)
 
 
@@ -190,7 +222,8 @@ class NullDetector:
 
 
 class ArucoDetector(_PointMixin):
-    """ArUco markers: ``target_id`` -> "target", ``person_ids`` -> "person", ``object_ids`` -> "object"."""
+    """ArUco markers: ``target_id`` (or each of ``targets``) -> "target", ``person_ids`` -> "person",
+    ``object_ids`` -> "object"."""
 
     def __init__(self, config: ArucoConfig, *, depth_window: float = 0.5, min_depth: float = 0.1) -> None:
         import cv2
@@ -203,11 +236,15 @@ class ArucoDetector(_PointMixin):
         self.depth_window, self.min_depth = depth_window, min_depth
         dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
         self._detector = cv2.aruco.ArucoDetector(dictionary, cv2.aruco.DetectorParameters())
-        self._labels = {int(config.target_id): "target"}
+        self._labels: dict[int, Labelled] = {}
+        for i, labelled in _labelled(config.targets, config.target_id, "aruco"):
+            if int(i) in self._labels:
+                raise DetectorConfigError(f"detector.aruco.targets: marker id {int(i)} names two targets")
+            self._labels[int(i)] = labelled
         for i in config.person_ids:
-            self._labels.setdefault(int(i), "person")
+            self._labels.setdefault(int(i), ("person", None))
         for i in config.object_ids:
-            self._labels.setdefault(int(i), "object")
+            self._labels.setdefault(int(i), ("object", None))
 
     def detect(self, rgb, *, depth=None, intrinsics=None, camera_pose=None) -> tuple[Detection, ...]:
         import cv2
@@ -243,15 +280,16 @@ class OnnxDetector(_PointMixin):
         names = list(config.class_names)
         if not names:
             raise DetectorConfigError("detector.onnx.class_names: empty; list the model's class names in output order")
-        if not config.target_class:
+        if not config.target_class and not config.targets:
             raise DetectorConfigError("detector.onnx.target_class: not set")
-        self._labels: dict[int, str] = {}
-        for cls_name, label, key in ([(config.target_class, "target", "target_class")]
-                                     + ([(config.person_class, "person", "person_class")] if config.person_class else [])
-                                     + [(c, "object", "object_classes") for c in config.object_classes]):
+        self._labels: dict[int, Labelled] = {}
+        key = "targets" if config.targets else "target_class"
+        for cls_name, labelled, key in ([(c, labelled, key) for c, labelled in _labelled(config.targets, config.target_class, "onnx")]
+                                        + ([(config.person_class, ("person", None), "person_class")] if config.person_class else [])
+                                        + [(c, ("object", None), "object_classes") for c in config.object_classes]):
             if cls_name not in names:
                 raise DetectorConfigError(f"detector.onnx.{key}: unknown class {cls_name!r} (model classes: {', '.join(names[:20])}{' ...' if len(names) > 20 else ''})")
-            self._labels.setdefault(names.index(cls_name), label)
+            self._labels.setdefault(names.index(cls_name), labelled)
         path = Path(config.model_path).expanduser()
         if not config.model_path or not path.is_file():
             raise DetectorConfigError(f"detector.onnx.model_path: no such model file {str(path)!r}")
@@ -261,8 +299,8 @@ class OnnxDetector(_PointMixin):
             raise DetectorConfigError(f"detector.onnx.model_path: OpenCV cannot load {str(path)!r}: {err}") from None
         self._num_classes = len(names)
 
-    def decode(self, output: np.ndarray, image_size: tuple[int, int]) -> list[tuple[str, tuple[float, float, float, float], float]]:
-        """Network output -> (label, bbox in image pixels, score), after per-class NMS.
+    def decode(self, output: np.ndarray, image_size: tuple[int, int]) -> list[tuple[Labelled, tuple[float, float, float, float], float]]:
+        """Network output -> ((label, target name), bbox in image pixels, score), after per-class NMS.
 
         Args:
             output: raw network output, (1, N, 5 + C) (YOLOv5), (1, 4 + C, N) or (1, N, 4 + C) (YOLOv8).
@@ -328,19 +366,22 @@ class OnnxDetector(_PointMixin):
 
 
 class ColorDetector(_PointMixin):
-    """Flat-colour blobs by HSV thresholds: the biggest target blob(s), every person/object blob."""
+    """Flat-colour blobs by HSV thresholds: the biggest blob(s) of each target, every person/object blob."""
 
     def __init__(self, config: ColorConfig, *, depth_window: float = 0.5, min_depth: float = 0.1) -> None:
         self.config = config
         self.depth_window, self.min_depth = depth_window, min_depth
-        self._ranges: list[tuple[str, np.ndarray, np.ndarray]] = []
-        for label, rng in (("target", config.target_hsv), ("person", config.person_hsv), ("object", config.object_hsv)):
+        self._ranges: list[tuple[Labelled, np.ndarray, np.ndarray]] = []
+        ranges = [(rng, labelled, "targets" if config.targets else "target_hsv")
+                  for rng, labelled in _labelled(config.targets, config.target_hsv, "color")]
+        for rng, labelled, key in ranges + [(config.person_hsv, ("person", None), "person_hsv"),
+                                             (config.object_hsv, ("object", None), "object_hsv")]:
             if not rng:
                 continue
             arr = np.asarray(rng, dtype=np.int64)
             if arr.shape != (2, 3) or np.any(arr < 0) or np.any(arr[:, 0] > 179) or np.any(arr[:, 1:] > 255):
-                raise DetectorConfigError(f"detector.color.{label}_hsv: expected [[h, s, v], [h, s, v]] with H 0..179, S/V 0..255, got {rng!r}")
-            self._ranges.append((label, arr[0], arr[1]))
+                raise DetectorConfigError(f"detector.color.{key}: expected [[h, s, v], [h, s, v]] with H 0..179, S/V 0..255, got {rng!r}")
+            self._ranges.append((labelled, arr[0], arr[1]))
 
     def _mask(self, hsv: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         import cv2
@@ -356,16 +397,16 @@ class ColorDetector(_PointMixin):
 
         hsv = cv2.cvtColor(_check_rgb(rgb), cv2.COLOR_RGB2HSV)
         raw = []
-        for label, lo, hi in self._ranges:
+        for labelled, lo, hi in self._ranges:
             mask = self._mask(hsv, lo, hi)
             n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
             blobs = [stats[i] for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= self.config.min_area_px]
             blobs.sort(key=lambda s: -int(s[cv2.CC_STAT_AREA]))
-            if label == "target":
+            if labelled[0] == "target":
                 blobs = blobs[: self.config.max_targets]
             for s in blobs:
                 x, y, w, h = (float(s[k]) for k in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
-                raw.append((label, (x, y, x + w, y + h), 1.0))
+                raw.append((labelled, (x, y, x + w, y + h), 1.0))
         return self._with_points(raw, depth, intrinsics, camera_pose)
 
 

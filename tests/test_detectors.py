@@ -40,6 +40,22 @@ def test_aruco_marker_drawn_with_cv2_aruco_is_the_target_with_its_box():
     np.testing.assert_allclose(found["person"].bbox, (200, 150, 260, 210), atol=2.0)
 
 
+def test_aruco_names_each_target_by_its_marker_id():
+    img = marker_image(3, at=(100, 50))
+    img2 = marker_image(7, at=(200, 150))
+    img[150:210, 200:260] = img2[150:210, 200:260]
+    det = make_detector(DetectorConfig(kind="aruco", aruco=ArucoConfig(targets=(("cup", 7), ("keys", 3)))))
+    found = {d.target: d for d in det.detect(img)}
+    assert set(found) == {"cup", "keys"} and {d.label for d in found.values()} == {"target"}
+    np.testing.assert_allclose(found["keys"].bbox, (100, 50, 160, 110), atol=2.0)
+    np.testing.assert_allclose(found["cup"].bbox, (200, 150, 260, 210), atol=2.0)
+    assert all(d.target is None for d in make_detector(DetectorConfig(kind="aruco", aruco=ArucoConfig(target_id=3))).detect(img))
+    with pytest.raises(DetectorConfigError, match="marker id 3 names two targets"):
+        make_detector(DetectorConfig(kind="aruco", aruco=ArucoConfig(targets=(("cup", 3), ("keys", 3)))))
+    with pytest.raises(DetectorConfigError, match="distinct non-empty names"):
+        make_detector(DetectorConfig(kind="aruco", aruco=ArucoConfig(targets=(("cup", 3), ("cup", 4)))))
+
+
 def test_aruco_ignores_markers_with_other_ids_and_rejects_unknown_dictionary():
     det = make_detector(DetectorConfig(kind="aruco", aruco=ArucoConfig(target_id=1)))
     assert det.detect(marker_image(5)) == ()
@@ -118,8 +134,20 @@ def test_onnx_yolov8_layout_is_decoded_transposed(tmp_path):
     # YOLOv8: (1, 4 + C, N), no objectness
     v8 = np.array([[[20.0, 40.0], [20.0, 40.0], [10.0, 4.0], [10.0, 4.0], [0.7, 0.1], [0.2, 0.6]]], np.float32)
     out = sorted(det.decode(v8, (64, 64)), key=lambda r: r[0])
-    assert [(lab, round(s, 3)) for lab, _, s in out] == [("person", 0.6), ("target", 0.7)]
+    assert [(lab, round(s, 3)) for lab, _, s in out] == [(("person", None), 0.6), (("target", None), 0.7)]
     np.testing.assert_allclose(out[1][1], (15, 15, 25, 25))
+
+
+def test_onnx_names_each_target_by_its_class(tmp_path):
+    model = tmp_path / "tiny.onnx"
+    tiny_yolo(model, ROWS)
+    cfg = OnnxConfig(model_path=str(model), class_names=("cup", "person"), targets=(("mug", "cup"),), person_class="person",
+                     input_size=S, score_threshold=0.3)
+    out = {d.label: d for d in make_detector(DetectorConfig(kind="onnx", onnx=cfg)).detect(np.zeros((128, 256, 3), np.uint8))}
+    assert out["target"].target == "mug" and out["person"].target is None
+    with pytest.raises(DetectorConfigError, match="detector.onnx.targets: unknown class 'phone'"):
+        make_detector(DetectorConfig(kind="onnx", onnx=OnnxConfig(model_path=str(model), class_names=("cup", "person"),
+                                                                   targets=(("mug", "cup"), ("mobile", "phone")))))
 
 
 def test_onnx_missing_file_and_unknown_class_are_clear_startup_errors(tmp_path):
@@ -143,6 +171,18 @@ def test_color_detector_finds_flat_coloured_blobs_with_hue_wrap():
     det = make_detector(DetectorConfig(kind="color", color=cfg))
     out = {d.label: d.bbox for d in det.detect(img)}
     assert out == {"target": (40.0, 30.0, 52.0, 50.0), "person": (100.0, 60.0, 120.0, 100.0)}
+
+
+def test_color_detector_names_each_target_by_its_colour_range():
+    img = np.full((120, 160, 3), (150, 150, 140), np.uint8)
+    img[30:50, 40:52] = (30, 140, 220)   # blue: H about 104
+    img[60:80, 90:100] = (40, 200, 60)   # green: H about 63
+    blue, green = ((95, 120, 40), (110, 255, 255)), ((55, 120, 40), (70, 255, 255))
+    det = make_detector(DetectorConfig(kind="color", color=ColorConfig(targets=(("bottle", blue), ("apple", green)))))
+    out = {d.target: (d.label, d.bbox) for d in det.detect(img)}
+    assert out == {"bottle": ("target", (40.0, 30.0, 52.0, 50.0)), "apple": ("target", (90.0, 60.0, 100.0, 80.0))}
+    with pytest.raises(DetectorConfigError, match="detector.color.targets"):
+        make_detector(DetectorConfig(kind="color", color=ColorConfig(targets=(("apple", ((0, 0, 0), (200, 255, 255))),))))
 
 
 def test_color_detector_rejects_bad_ranges():

@@ -540,3 +540,13 @@ def test_replay_plays_every_part_of_a_rotated_log(tmp_path):
         player.close()
         dashboard.close()
         server.stop()
+
+
+def test_a_detections_target_name_is_logged_and_read_back_and_one_target_logs_keep_their_format():
+    from hsr_bridge.runlog._format import detection_from_json, detection_to_json
+
+    named = Detection("target", (1.0, 2.0, 5.0, 8.0), 0.9, (1.0, 0.0, 0.8), target="keys")
+    assert detection_from_json(json.loads(json.dumps(detection_to_json(named)))) == named
+    unnamed = Detection("target", (1.0, 2.0, 5.0, 8.0), 0.9, None)
+    assert "target" not in detection_to_json(unnamed)  # the record a one-target run always wrote
+    assert detection_from_json(detection_to_json(unnamed)) == unnamed

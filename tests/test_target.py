@@ -1,6 +1,7 @@
 """The per-target container: one target is the single-target agent of before, bit for bit; more targets
 each keep a filter and a context belief of their own without touching the served one's cycle."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -10,8 +11,10 @@ import pytest
 from hsr_bridge.evaluation._truth import true_context
 from hsr_bridge.sim import SimulatedHSR, load_scenario, load_world
 from tracker.agent import TrackerAgent
+from tracker.association import frames_by_target
 from tracker.config import TrackerConfig
-from tracker.types import Context
+from tracker.particles import ParticleBelief
+from tracker.types import CameraIntrinsics, Context, Detection, Frame, RobotConfiguration
 
 # A trial budget instead of the wall-clock budget makes every decision, hence every run, repeatable.
 CFG = TrackerConfig().replace(planner__max_trials=40)
@@ -19,17 +22,25 @@ GOLDEN = Path(__file__).parent / "data" / "one_target_cycles.json"
 EPISODES = [("disappearance", "despot", 2), ("occlusion", "oracle-context", 5), ("passersby", "table", 1)]
 
 
-def _episode(scenario: str, method: str, seed: int, *, duration_s: float = 20.0, **agent_options):
-    """Every cycle's command, estimate, context belief and particle sum over a seeded realistic episode."""
+def _named(frame: Frame, name: str) -> Frame:
+    """The frame with its target detections named ``name`` (a detector that tells targets apart)."""
+    dets = tuple(dataclasses.replace(d, target=name) if d.label == "target" else d for d in frame.detections)
+    return dataclasses.replace(frame, detections=dets)
+
+
+def _episode(scenario: str, method: str, seed: int, *, duration_s: float = 20.0, config: TrackerConfig = CFG,
+             name: str | None = None):
+    """Every cycle's command, estimate, context belief and particle sum over a seeded realistic episode
+    (its target detections named ``name``, if given)."""
     scen = load_scenario(scenario)
     world = load_world(scen.world)
-    sim = SimulatedHSR(world, scen, CFG, seed=seed, sensing="realistic")
-    agent = TrackerAgent(CFG, world=world.world_map(), seed=seed, method=method,
-                         context_truth=lambda: true_context(sim.ground_truth()), **agent_options)
+    sim = SimulatedHSR(world, scen, config, seed=seed, sensing="realistic")
+    agent = TrackerAgent(config, world=world.world_map(), seed=seed, method=method,
+                         context_truth=lambda: true_context(sim.ground_truth()))
     rows, t0 = [], None
     while True:
         frame = sim.observe()
-        snap = agent.step(frame)
+        snap = agent.step(frame if name is None else _named(frame, name))
         sim.command(snap.command)
         t0 = frame.t if t0 is None else t0
         c = snap.command
@@ -52,27 +63,125 @@ def test_one_target_reproduces_the_single_target_agent_exactly(scenario, method,
 
 def test_a_second_target_keeps_its_own_belief_and_leaves_the_served_cycle_unchanged():
     one, rows_one = _episode("occlusion", "despot", 3, duration_s=12.0)
-    two, rows_two = _episode("occlusion", "despot", 3, duration_s=12.0, targets=("cup", "keys"))
+    two, rows_two = _episode("occlusion", "despot", 3, duration_s=12.0, name="cup",
+                             config=CFG.replace(targets__names=["cup", "keys"]))
     assert two.served.name == "cup" and list(two.targets) == ["cup", "keys"]
-    # the served target's cycle is the one-target agent's: the second draws from a stream of its own
+    # The detector names the bottle "cup": the served cup's cycle is the one-target agent's (the keys'
+    # filter draws from a stream of its own and takes no detection of the cup's).
     assert np.array_equal(np.array(rows_one), np.array(rows_two), equal_nan=True)
-    cup, keys = two.targets["cup"].filter, two.targets["keys"].filter
-    assert keys is not None and keys is not cup
-    # both are updated by every frame: the label "target" names both until detectors label by name,
-    # so both estimates follow the same object, from different particles
-    assert not np.array_equal(cup.belief.positions, keys.belief.positions)
-    assert np.linalg.norm(cup.estimate() - keys.estimate()) < 0.3
-    assert two.targets["keys"].sightings.last_seen_t == two.targets["cup"].sightings.last_seen_t
-    belief = two.targets["keys"].context.belief
-    assert np.isclose(belief.sum(), 1.0) and np.all(np.isfinite(belief))
+    cup, keys = two.targets["cup"], two.targets["keys"]
+    assert keys.filter is not None and keys.filter is not cup.filter
+    assert cup.sightings.last_seen_point is not None and keys.sightings.last_seen_point is None
+    # the keys were looked for in every frame and never seen: their belief has left Visible
+    b0 = np.asarray(CFG.context.initial_belief)
+    assert keys.context.belief[Context.VISIBLE] < b0[Context.VISIBLE]
+    assert np.isclose(keys.context.belief.sum(), 1.0)
+
+
+def _belief_at(center, sigma=0.1, n=400, seed=0):
+    rng = np.random.default_rng(seed)
+    return ParticleBelief(np.asarray(center) + sigma * rng.standard_normal((n, 3)), np.zeros(n))
+
+
+def _frame(*detections):
+    return Frame(t=0.0, q=RobotConfiguration(0.0, 0.0, 0.0, 0.0, 0.0), intrinsics=CameraIntrinsics.from_fov(160, 120, 58.0, 45.0),
+                 detections=tuple(detections))
+
+
+def _box(k):
+    return (10.0 * k, 10.0, 10.0 * k + 8.0, 20.0)
+
+
+def _labels(frame):
+    return [(d.label, d.bbox[0]) for d in frame.detections]
+
+
+GATE = dict(gate_mahalanobis=CFG.agent.gate_mahalanobis, detection_variance=CFG.sensor.detection_variance)
+
+
+def test_unnamed_detections_go_to_the_nearest_belief_and_are_objects_for_the_others():
+    beliefs = {"cup": _belief_at((0.0, 0.0, 0.8)), "keys": _belief_at((3.0, 0.0, 0.8))}
+    near_keys = Detection("target", _box(1), 0.9, (2.9, 0.1, 0.8))
+    near_cup = Detection("target", _box(2), 0.8, (0.1, -0.1, 0.8))
+    no_point = Detection("target", _box(3), 0.99)
+    person = Detection("person", _box(4), 1.0, (1.5, 1.0, 0.9))
+    frames = frames_by_target(_frame(near_keys, near_cup, no_point, person), beliefs, **GATE)
+    # each detection's squared Mahalanobis distance, computed here: the cup's is nearest the cup's belief
+    for det, mine, other in ((near_cup, "cup", "keys"), (near_keys, "keys", "cup")):
+        m2 = {name: _mahalanobis2(b, det.point) for name, b in beliefs.items()}
+        assert m2[mine] < GATE["gate_mahalanobis"] ** 2 < m2[other]
+    # without a point nothing tells whose it is: neither target sees it
+    assert _labels(frames["cup"]) == [("object", 10.0), ("target", 20.0), ("person", 40.0)]
+    assert _labels(frames["keys"]) == [("target", 10.0), ("object", 20.0), ("person", 40.0)]
+
+
+def test_a_named_detection_goes_to_its_target_wherever_it_is():
+    beliefs = {"cup": _belief_at((0.0, 0.0, 0.8)), "keys": _belief_at((3.0, 0.0, 0.8))}
+    keys_at_cup = Detection("target", _box(1), 0.9, (0.0, 0.0, 0.8), target="keys")
+    stranger = Detection("target", _box(2), 0.9, (3.0, 0.0, 0.8), target="wallet")  # a target no one tracks
+    frames = frames_by_target(_frame(keys_at_cup, stranger), beliefs, **GATE)
+    assert _labels(frames["keys"]) == [("target", 10.0)]
+    assert _labels(frames["cup"]) == [("object", 10.0)]
+    # one target, unnamed detections: the frame itself (the single-object tracker)
+    frame = _frame(Detection("target", _box(1), 0.9, (5.0, 5.0, 0.8)))
+    assert frames_by_target(frame, {"target": beliefs["cup"]}, **GATE)["target"] is frame
+
+
+def test_detections_beyond_every_gate_go_to_a_target_that_has_none():
+    beliefs = {"cup": _belief_at((0.0, 0.0, 0.8)), "keys": _belief_at((3.0, 0.0, 0.8)), "pen": None}
+    at_cup = Detection("target", _box(1), 0.5, (0.0, 0.1, 0.8))
+    far_a = Detection("target", _box(2), 0.6, (9.0, 9.0, 0.8))
+    far_b = Detection("target", _box(3), 0.9, (3.0, 9.0, 0.8))
+    far_c = Detection("target", _box(4), 0.7, (8.0, -9.0, 0.8))
+    frames = frames_by_target(_frame(at_cup, far_a, far_b, far_c), beliefs, **GATE)
+    mine = {name: [d.bbox[0] for d in f.detections if d.label == "target"] for name, f in frames.items()}
+    # the best-scored far one to the target without a belief; the next to the free target (keys,
+    # whose gate then holds it back until confirmed); the last finds no free target
+    assert mine == {"cup": [10.0], "pen": [30.0], "keys": [40.0]}
+    assert all(len(f.detections) == 3 for f in frames.values())  # far_a: no target's, dropped
+
+
+def _mahalanobis2(belief, point):
+    w = belief.weights()
+    mean = w @ belief.positions
+    d = belief.positions - mean
+    cov = (d * w[:, None]).T @ d + CFG.sensor.detection_variance * np.eye(3)
+    diff = np.asarray(point) - mean
+    return float(diff @ np.linalg.inv(cov) @ diff)
+
+
+def test_targets_are_added_and_removed_while_running_and_the_next_one_is_served():
+    scen = load_scenario("occlusion")
+    world = load_world(scen.world)
+    sim = SimulatedHSR(world, scen, CFG, seed=0)
+    agent = TrackerAgent(CFG, world=world.world_map(), seed=0)
+    agent.step(sim.observe())
+    agent.add_target("keys")
+    assert list(agent.targets) == ["target"]  # applied at the start of the next cycle
+    agent.step(sim.observe())
+    assert list(agent.targets) == ["target", "keys"] and agent.targets["keys"].filter is not None
+    with pytest.raises(ValueError, match="distinct non-empty names"):
+        agent.add_target("keys")
+    with pytest.raises(ValueError, match="no target named 'wallet'"):
+        agent.remove_target("wallet")
+    agent.remove_target("target")
+    snap = agent.step(sim.observe())
+    assert list(agent.targets) == ["keys"] and agent.served.name == "keys"
+    assert np.array_equal(snap.context_belief, agent.targets["keys"].context.belief)
+    with pytest.raises(ValueError, match="only target"):
+        agent.remove_target("keys")
+    assert [(e.kind, e.detail) for e in agent.operator_log] == [("add target", "keys"), ("remove target", "target")]
+    agent.reset()
+    agent.step(sim.observe())
+    assert list(agent.targets) == ["keys"]  # a reset forgets the beliefs, not the targets
 
 
 def test_resume_releases_every_target_declared_irrecoverable():
-    cfg = CFG.replace(context__irrecoverable_timeout_s=3.0)
+    cfg = CFG.replace(context__irrecoverable_timeout_s=3.0, targets__names=["cup", "keys"])
     scen = load_scenario("disappearance")
     world = load_world(scen.world)
     sim = SimulatedHSR(world, scen, cfg, seed=0)
-    agent = TrackerAgent(cfg, world=world.world_map(), seed=0, method="passive", targets=("cup", "keys"))
+    agent = TrackerAgent(cfg, world=world.world_map(), seed=0, method="passive")
     snap = None
     for _ in range(400):
         snap = agent.step(sim.observe())
@@ -86,8 +195,3 @@ def test_resume_releases_every_target_declared_irrecoverable():
     assert not snap.failed and not any(track.failed for track in agent.targets.values())
 
 
-@pytest.mark.parametrize("targets", [(), ("cup", "cup"), ("",), ("cup", 3)])
-def test_target_names_must_be_distinct_and_non_empty(targets):
-    scen = load_scenario("occlusion")
-    with pytest.raises(ValueError, match="targets must be one or more distinct non-empty names"):
-        TrackerAgent(CFG, world=load_world(scen.world).world_map(), seed=0, targets=targets)

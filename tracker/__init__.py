@@ -22,6 +22,7 @@ from .metrics import compute_metrics as compute_metrics
 from .robot import Robot as Robot
 from .runner import AgentRunner as AgentRunner
 from .snapshot import Snapshot as Snapshot
+from .target import TargetTrack as TargetTrack
 from .types import Action as Action
 from .types import BoxOccluder as BoxOccluder
 from .types import CameraIntrinsics as CameraIntrinsics

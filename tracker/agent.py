@@ -25,11 +25,12 @@ from any thread; they are validated at once and applied at the start of the next
 from __future__ import annotations
 
 import time
-from typing import Callable, Sequence
+from typing import Callable
 
 import numpy as np
 
-from .config import TrackerConfig
+from .association import frames_by_target
+from .config import TrackerConfig, check_target_names
 from .decision import DecisionInput, Method, method_spec
 from .executors import Executor, ExecutorInput, make_executor
 from .features import Features
@@ -42,10 +43,7 @@ from .target import TargetTrack
 from .types import Action, Command, Context, Frame, Occluder, WorldMap
 from .view_selection import ViewPlanner
 
-__all__ = ["TrackerAgent", "OperatorEvent", "Method", "DEFAULT_TARGET"]
-
-DEFAULT_TARGET = "target"
-"""The name of the one target an agent tracks unless told otherwise."""
+__all__ = ["TrackerAgent", "OperatorEvent", "Method"]
 
 
 class TrackerAgent:
@@ -59,11 +57,12 @@ class TrackerAgent:
             ``config.planner.method``.
         context_truth: the true context of the frame being processed, for a method whose context
             belief is the oracle's (``oracle-context``, the evaluation's; the simulator knows it).
-        targets: the names of the targets tracked, the served one first.
+
+    The targets are ``config.targets.names`` (one, ``target``, by default), the first served;
+    :meth:`add_target` and :meth:`remove_target` change them while running.
 
     Raises:
-        ValueError: an unknown method, an oracle method without ``context_truth``, or target names
-            that are empty, repeated or not strings.
+        ValueError: an unknown method, or an oracle method without ``context_truth``.
         ContextModelError: the learned context belief is chosen or compared (``context.estimator``,
             ``context.compare``) and torch or a usable model file is missing.
     """
@@ -77,7 +76,6 @@ class TrackerAgent:
         seed: int | None = None,
         method: Method | None = None,
         context_truth: Callable[[], Context] | None = None,
-        targets: Sequence[str] = (DEFAULT_TARGET,),
     ) -> None:
         self.config = config
         self.world = world
@@ -85,10 +83,6 @@ class TrackerAgent:
         spec = method_spec(self.method)
         if spec.context == "oracle" and context_truth is None:
             raise ValueError(f"decision method {self.method!r} reads the true context: give context_truth (evaluation only)")
-        names = tuple(targets)
-        if not names or any(not isinstance(n, str) or not n for n in names) or len(set(names)) != len(names):
-            raise ValueError(f"targets must be one or more distinct non-empty names, got {names!r}")
-        self._target_names = names
         self._context_truth = context_truth if spec.context == "oracle" else None
         self._rng = rng if rng is not None else np.random.default_rng(seed)
         self.operator = OperatorInputs(config.agent, world)
@@ -96,18 +90,16 @@ class TrackerAgent:
         # The planner draws from a stream of its own, spawned from the seed: how many trials
         # it runs (a wall-clock budget) never shifts the filter's or the view selection's draws.
         self.policy = spec.make_policy(config, self._rng.spawn(1)[0])
+        self.targets: dict[str, TargetTrack] = {}
         self._reset_state()
 
     def _reset_state(self) -> None:
         cfg = self.config
-        # Each target after the first draws from a stream of its own: tracking more targets never
-        # shifts the first one's draws or the view selection's.
-        streams = [self._rng, *self._rng.spawn(len(self._target_names) - 1)]
-        self.targets: dict[str, TargetTrack] = {
-            name: TargetTrack(name, cfg, world=self.world, rng=rng, context_truth=self._context_truth)
-            for name, rng in zip(self._target_names, streams)
-        }
-        self.served: TargetTrack = self.targets[self._target_names[0]]
+        names = tuple(self.targets) or cfg.targets.names  # a reset keeps the targets added while running
+        self.targets = {names[0]: self._new_target(names[0], self._rng)}
+        for name in names[1:]:
+            self._add_target(name)
+        self.served: TargetTrack = self.targets[names[0]]
         self.crowd = PersonTracks(cfg.agent)
         self.views = ViewPlanner(cfg, self.world, self._rng)
         self._last_t: float | None = None
@@ -117,6 +109,23 @@ class TrackerAgent:
         self._prev_context: Context | None = None
         self.last_snapshot: Snapshot | None = None
         self.operator.note_robot(None, None)
+
+    def _new_target(self, name: str, rng: np.random.Generator) -> TargetTrack:
+        return TargetTrack(name, self.config, world=self.world, rng=rng, context_truth=self._context_truth)
+
+    def _add_target(self, name: str) -> None:
+        # Each target after the first draws from a stream of its own: tracking more targets never
+        # shifts the first one's draws or the view selection's.
+        # A new dict, not an insertion: another thread may be reading the old one.
+        self.targets = {**self.targets, name: self._new_target(name, self._rng.spawn(1)[0])}
+
+    def _remove_target(self, name: str) -> None:
+        if name not in self.targets or len(self.targets) == 1:
+            return  # removed meanwhile by another input, or the last one (refused when asked)
+        self.targets = {n: t for n, t in self.targets.items() if n != name}
+        if self.served.name == name:
+            self.served = next(iter(self.targets.values()))
+            self._action = None  # replan for the target served now
 
     @property
     def failed(self) -> bool:
@@ -168,6 +177,27 @@ class TrackerAgent:
         """Release a latched stop (and a declared failure)."""
         self.operator.queue("resume", "", self._resume)
 
+    def add_target(self, name: str) -> None:
+        """Track another target from the next cycle (its belief starts afresh).
+
+        Raises:
+            ValueError: ``name`` is empty, not a string, or already tracked.
+        """
+        check_target_names((*self.targets, name), "target")
+        self.operator.queue("add target", name, lambda: None if name in self.targets else self._add_target(name))
+
+    def remove_target(self, name: str) -> None:
+        """Stop tracking a target from the next cycle; the next one is served if it was.
+
+        Raises:
+            ValueError: no target has that name, or it is the last one.
+        """
+        if name not in self.targets:
+            raise ValueError(f"target: no target named {name!r} (tracked: {', '.join(self.targets)})")
+        if len(self.targets) == 1:
+            raise ValueError(f"target: {name!r} is the only target; add another before removing it")
+        self.operator.queue("remove target", name, lambda: self._remove_target(name))
+
     def reset(self) -> None:
         """Forget everything the tracker believes (operator markers stay)."""
         self.operator.queue("reset", "", self._reset_state)
@@ -195,7 +225,9 @@ class TrackerAgent:
 
         # 1-3. each target: features (eq. 28-31), bad detections/depth dropped with a reason, then
         # its sightings, context belief (eq. 22-23, 27) and particles (eq. 3-6, 13).
-        sensed = {name: track.sense(frame) for name, track in self.targets.items()}
+        frames = frames_by_target(frame, {name: None if t.filter is None else t.filter.belief for name, t in self.targets.items()},
+                                  gate_mahalanobis=cfg.agent.gate_mahalanobis, detection_variance=cfg.sensor.detection_variance)
+        sensed = {name: track.sense(frames[name]) for name, track in self.targets.items()}
         for features in sensed.values():
             events.extend(features.rejected)
         seen_people = np.asarray(sensed[self.served.name].people, dtype=np.float64).reshape(-1, 3)  # the frame's, alike for every target
@@ -203,7 +235,7 @@ class TrackerAgent:
         passersby = self.crowd.update(seen_people, frame.t)
         pose = camera_pose(q, cfg.head)
         markers = self.operator.markers
-        updates = {name: track.update(frame, sensed[name], pose=pose, dt=dt, markers=markers, people=people,
+        updates = {name: track.update(frames[name], sensed[name], pose=pose, dt=dt, markers=markers, people=people,
                                       action=self._action, status=self._status, policy=self.policy, events=events)
                    for name, track in self.targets.items()}
         served = self.served

@@ -46,7 +46,9 @@ __all__ = [
     "CameraConfig",
     "AgentConfig",
     "SafetyConfig",
+    "TargetsConfig",
     "TrackerConfig",
+    "check_target_names",
 ]
 
 
@@ -542,6 +544,29 @@ _MOVED_KEYS: dict[str, str] = {
 them outside the configuration); a file that still uses one is refused with a message naming it."""
 
 
+def check_target_names(names: tuple, key: str) -> None:
+    """Target names are one or more distinct non-empty strings.
+
+    Raises:
+        ConfigError: naming ``key``.
+    """
+    if not names or any(not isinstance(n, str) or not n.strip() for n in names) or len(set(names)) != len(names):
+        raise ConfigError(f"{key}: target names must be one or more distinct non-empty names, got {list(names)!r}")
+
+
+@dataclass(frozen=True)
+class TargetsConfig(_Section):
+    """The targets tracked (the paper's multi-object extension, section 5)."""
+
+    names: tuple[str, ...] = ("target",)
+    """Every target by name, the first served first. A detection that names a target goes to it; one
+    that names none is placed by position (:mod:`tracker.association`). The default, one target
+    called ``target``, is the paper's single-object tracker."""
+
+    def _check(self, key: str) -> None:
+        check_target_names(self.names, f"{key}.names")
+
+
 @dataclass(frozen=True)
 class TrackerConfig(_Section):
     """Every parameter of activetrack, one section per concept."""
@@ -558,6 +583,7 @@ class TrackerConfig(_Section):
     camera: CameraConfig = field(default_factory=CameraConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    targets: TargetsConfig = field(default_factory=TargetsConfig)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "TrackerConfig":

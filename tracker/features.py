@@ -349,13 +349,7 @@ class DetectionGate:
             return features
         cfg = self.cfg
         p = np.asarray(features.target_point, dtype=np.float64)
-        cov = belief.covariance() + self.detection_variance * np.eye(3)
-        diff = p - belief.mean()
-        try:
-            m2 = float(diff @ np.linalg.solve(cov, diff))
-        except np.linalg.LinAlgError:
-            m2 = math.inf
-        if m2 <= cfg.gate_mahalanobis**2:
+        if belief.mahalanobis2(p, self.detection_variance) <= cfg.gate_mahalanobis**2:
             self._held.clear()
             return features
         if self._held and np.linalg.norm(p - self._held[-1]) > cfg.gate_confirm_distance:

@@ -86,6 +86,16 @@ class ParticleBelief:
         d = self.positions - w @ self.positions
         return (d * w[:, None]).T @ d
 
+    def mahalanobis2(self, point: np.ndarray, variance: float) -> float:
+        """Squared Mahalanobis distance of ``point`` (3,) to the belief, its covariance inflated by
+        ``variance`` (m^2) on each axis (a detection's); inf where that matrix is singular."""
+        cov = self.covariance() + variance * np.eye(3)
+        diff = np.asarray(point, dtype=np.float64) - self.mean()
+        try:
+            return float(diff @ np.linalg.solve(cov, diff))
+        except np.linalg.LinAlgError:
+            return math.inf
+
     def copy(self) -> "ParticleBelief":
         return ParticleBelief(self.positions.copy(), self.log_weights.copy())
 

@@ -154,12 +154,16 @@ class Detection:
         bbox: pixel box (u_min, v_min, u_max, v_max), u right and v down, inclusive-exclusive.
         score: detector confidence in [0, 1].
         point: optional 3D point of the detection in the ``map`` frame (e.g. median depth in the box).
+        target: the name of the target a ``"target"`` detection is of, from a detector that tells
+            targets apart (an ArUco id, an ONNX class, a colour range per target); None when it
+            does not, and for the other labels (:mod:`tracker.association` places it by position).
     """
 
     label: Label
     bbox: tuple[float, float, float, float]
     score: float = 1.0
     point: tuple[float, float, float] | None = None
+    target: str | None = None
 
     def __post_init__(self) -> None:
         if not (isinstance(self.label, str) and self.label in get_args(Label)):
@@ -172,6 +176,9 @@ class Detection:
             raise InvalidInputError(f"detection {self.label!r}: score must be a finite number, got {self.score!r}")
         if self.point is not None:
             _check_finite_numbers(f"detection {self.label!r}: point", self.point, 3)
+        if self.target is not None and not (isinstance(self.target, str) and self.target and self.label == "target"):
+            raise InvalidInputError(f"detection {self.label!r}: target must be a non-empty name on a 'target' detection, "
+                                    f"got {self.target!r}")
 
     def validated(self, intrinsics: CameraIntrinsics) -> "Detection":
         """Return this detection with its bbox clipped to the image and its score to [0, 1].
@@ -187,7 +194,8 @@ class Detection:
         if clipped[2] <= clipped[0] or clipped[3] <= clipped[1]:
             raise InvalidInputError(f"detection {self.label!r}: bbox {self.bbox!r} lies outside the {intrinsics.width}x{intrinsics.height} image")
         point = None if self.point is None else tuple(map(float, np.asarray(self.point, dtype=np.float64)))
-        return Detection(label=str(self.label), bbox=tuple(map(float, clipped)), score=float(np.clip(self.score, 0.0, 1.0)), point=point)
+        return Detection(label=str(self.label), bbox=tuple(map(float, clipped)), score=float(np.clip(self.score, 0.0, 1.0)), point=point,
+                         target=self.target)
 
 
 @dataclass(frozen=True)

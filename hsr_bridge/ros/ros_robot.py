@@ -130,7 +130,7 @@ def resize_frame_inputs(rgb: np.ndarray, depth: np.ndarray | None, intrinsics: C
     intr = CameraIntrinsics(fx=intrinsics.fx * sx, fy=intrinsics.fy * sy, cx=intrinsics.cx * sx,
                             cy=intrinsics.cy * sy, width=width, height=height)
     dets = tuple(Detection(label=d.label, bbox=(d.bbox[0] * sx, d.bbox[1] * sy, d.bbox[2] * sx, d.bbox[3] * sy),
-                           score=d.score, point=d.point) for d in detections)
+                           score=d.score, point=d.point, target=d.target) for d in detections)
     return rgb_s, depth_s, intr, dets
 
 

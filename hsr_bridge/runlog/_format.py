@@ -251,7 +251,8 @@ def command_from_json(d: Mapping) -> Command:
 def detection_to_json(d: Detection) -> dict:
     """A :class:`~tracker.types.Detection` as JSON."""
     return to_json({"label": d.label, "bbox": list(d.bbox), "score": d.score,
-                    "point": None if d.point is None else list(d.point)})
+                    "point": None if d.point is None else list(d.point),
+                    **({} if d.target is None else {"target": d.target})})  # a target's name: only with several
 
 
 def detection_from_json(d: Mapping) -> Detection:
@@ -259,7 +260,8 @@ def detection_from_json(d: Mapping) -> Detection:
     point = d.get("point")
     return Detection(label=str(d["label"]), bbox=tuple(array_from_json(d["bbox"]).tolist()),
                      score=math.nan if d.get("score") is None else float(d["score"]),
-                     point=None if point is None else tuple(array_from_json(point).tolist()))
+                     point=None if point is None else tuple(array_from_json(point).tolist()),
+                     target=None if d.get("target") is None else str(d["target"]))
 
 
 def occluder_to_json(o: Any) -> dict:
