@@ -57,12 +57,14 @@ activetrack:
       aruco:
         dictionary: DICT_4X4_50
         target_id: 0
+        targets: []                                    # several targets: [[cup, 3], [keys, 7]] (name, marker id)
         person_ids: []
         object_ids: []
       onnx:                                            # used when kind: onnx
         model_path: ""                                 # your YOLOv5/YOLOv8 .onnx file
         class_names: []                                # e.g. the 80 COCO names, in model order
         target_class: ""                               # e.g. cup
+        targets: []                                    # several targets: [[cup, cup], [phone, cell phone]]
         person_class: person
         object_classes: []
         input_size: 640

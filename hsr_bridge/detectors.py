@@ -26,6 +26,7 @@ from typing import Any, Literal, Protocol, Sequence
 
 import numpy as np
 
+from tracker.config import TrackerConfig
 from tracker.types import CameraIntrinsics, Detection
 
 __all__ = [
@@ -41,6 +42,7 @@ __all__ = [
     "NullDetector",
     "make_detector",
     "point_from_depth",
+    "track_detector_targets",
 ]
 
 
@@ -131,6 +133,29 @@ class DetectorConfig:
     aruco: ArucoConfig = field(default_factory=ArucoConfig)
     onnx: OnnxConfig = field(default_factory=OnnxConfig)
     color: ColorConfig = field(default_factory=ColorConfig)
+
+
+    @property
+    def target_names(self) -> tuple[str, ...]:
+        """The targets the chosen front end names (its ``targets``); empty when it knows one, unnamed."""
+        front = {"aruco": self.aruco, "onnx": self.onnx, "color": self.color}.get(self.kind)
+        return tuple(name for name, _ in front.targets) if front is not None else ()
+
+
+def track_detector_targets(config: TrackerConfig, detector: DetectorConfig) -> TrackerConfig:
+    """``config`` tracking the targets the detector names (see :meth:`TrackerConfig.tracking`).
+
+    Raises:
+        DetectorConfigError: the detector names targets and ``config`` tracks one it never names
+            (that target would never be seen).
+    """
+    names = detector.target_names
+    config = config.tracking(names)
+    missing = [n for n in config.targets.names if n not in names]
+    if names and missing:
+        raise DetectorConfigError(f"detector.{detector.kind}.targets names {list(names)}, but the tracker also tracks "
+                                  f"{missing} (targets.names): name every tracked target in the detector")
+    return config
 
 
 class Detector(Protocol):

@@ -188,3 +188,17 @@ def test_color_detector_names_each_target_by_its_colour_range():
 def test_color_detector_rejects_bad_ranges():
     with pytest.raises(DetectorConfigError, match="target_hsv"):
         make_detector(DetectorConfig(kind="color", color=ColorConfig(target_hsv=((0, 0, 0), (200, 255, 255)))))
+
+
+def test_the_tracker_tracks_the_targets_the_detector_names_and_refuses_one_it_never_names():
+    from hsr_bridge.detectors import track_detector_targets
+    from tracker.config import TrackerConfig
+
+    named = DetectorConfig(kind="aruco", aruco=ArucoConfig(targets=(("cup", 3), ("keys", 7))))
+    assert track_detector_targets(TrackerConfig(), named).targets.names == ("cup", "keys")
+    one = TrackerConfig().replace(targets__names=["keys"])  # a configuration may track some of them
+    assert track_detector_targets(one, named).targets.names == ("keys",)
+    with pytest.raises(DetectorConfigError, match=r"also tracks \['wallet'\]"):
+        track_detector_targets(TrackerConfig().replace(targets__names=["cup", "wallet"]), named)
+    unnamed = DetectorConfig(kind="aruco")
+    assert track_detector_targets(TrackerConfig(), unnamed) == TrackerConfig()

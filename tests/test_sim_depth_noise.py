@@ -26,7 +26,7 @@ CAMERA = CameraSensing(depth_min_m=0.3, depth_max_m=10.0, image_range_m=10.0)
 def wall_world(distance: float, surface: str = "matte", target=(-5.0, 0.0, 5.0)) -> World:
     """A wall facing the camera at x = distance that fills the view, and the target (behind the camera by default)."""
     wall = StaticObject("wall", Box((distance + 0.05, 0.0, 5.0), (0.1, 40.0, 40.0)), (200, 200, 200), surface)  # type: ignore[arg-type]
-    return World(name="w", bounds=(-9.0, 20.0, -9.0, 9.0), statics=(wall,), movables=(), target=TargetSpec(position=target),
+    return World(name="w", bounds=(-9.0, 20.0, -9.0, 9.0), statics=(wall,), movables=(), targets=(TargetSpec(position=target),),
                  people=(), robot_start=RobotConfiguration())
 
 

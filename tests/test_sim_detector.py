@@ -25,7 +25,7 @@ EXACT = IdealDetectorParams(p_d=1.0, p_e=0.0, point_noise_std_m=0.0)
 def make_world(box_center, box_size=(0.2, 0.3, 0.6), target=(3.0, 0.0, 1.0)) -> World:
     return World(name="t", bounds=(-5.0, 5.0, -5.0, 5.0), statics=(),
                  movables=(MovableBox("blocker", box_center, box_size, (200, 150, 60)),),
-                 target=TargetSpec(position=target), people=(), robot_start=RobotConfiguration())
+                 targets=(TargetSpec(position=target),), people=(), robot_start=RobotConfiguration())
 
 
 def render(world: World, d_max: float = 10.0):

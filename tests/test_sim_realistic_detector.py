@@ -32,7 +32,7 @@ PLAIN = replace(REALISTIC.detector, recall_max=1.0, channel_p_good_to_bad=0.0, s
 
 def world_with(target=(3.0, 0.0, 1.0), box=None, lookalikes=()) -> World:
     movables = () if box is None else (MovableBox("blocker", box[0], box[1], (200, 150, 60)),)
-    return World(name="t", bounds=(-9.0, 9.0, -9.0, 9.0), statics=(), movables=movables, target=TargetSpec(position=target),
+    return World(name="t", bounds=(-9.0, 9.0, -9.0, 9.0), statics=(), movables=movables, targets=(TargetSpec(position=target),),
                  people=(), robot_start=RobotConfiguration(), lookalikes=tuple(lookalikes))
 
 

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from hsr_bridge.evaluation._truth import true_context
-from hsr_bridge.sim import SimulatedHSR, load_scenario, load_world
+from hsr_bridge.sim import SimulatedHSR, load_scenario, load_world, track_world_targets
 from tracker.agent import TrackerAgent
 from tracker.association import frames_by_target
 from tracker.config import TrackerConfig
+from tracker.metrics import RELOCATION_DISTANCE_M
 from tracker.particles import ParticleBelief
 from tracker.types import CameraIntrinsics, Context, Detection, Frame, RobotConfiguration
 
@@ -195,3 +196,25 @@ def test_resume_releases_every_target_declared_irrecoverable():
     assert not snap.failed and not any(track.failed for track in agent.targets.values())
 
 
+
+
+@pytest.mark.parametrize("scenario", ["two_targets", "three_targets"])
+def test_every_target_of_a_simulated_world_is_tracked_from_its_own_detections(scenario):
+    scen = load_scenario(scenario)
+    world = load_world(scen.world)
+    config = track_world_targets(CFG, world)
+    assert config.targets.names == tuple(t.name for t in world.targets)
+    sim = SimulatedHSR(world, scen, config, seed=4, sensing="realistic")
+    agent = TrackerAgent(config, world=world.world_map(), seed=4, method="despot")
+    named = set()
+    for _ in range(30):  # 3 s on the table, before any event fires
+        frame = sim.observe()
+        named |= {d.target for d in frame.detections if d.label == "target"}
+        sim.command(agent.step(frame).command)
+    assert named >= set(config.targets.names)  # the simulated detector tells the targets apart
+    truth = {t.name: t.position for t in sim.ground_truth().targets}
+    for name, track in agent.targets.items():
+        # each filter sits on its own target (within the metrics' relocation distance), nearer it
+        # than any other (they stand 0.4-0.6 m apart)
+        error = {other: float(np.linalg.norm(track.filter.estimate() - p)) for other, p in truth.items()}
+        assert min(error, key=error.get) == name and error[name] < RELOCATION_DISTANCE_M, (name, error)

@@ -639,6 +639,13 @@ class TrackerConfig(_Section):
 
         Path(path).write_text(tomli_w.dumps(self.to_dict()))
 
+    def tracking(self, names: tuple[str, ...] | list[str]) -> "TrackerConfig":
+        """This configuration tracking the targets ``names`` (a world's, a detector's), when there
+        are several and it names none of its own (the default, one target); else itself."""
+        if len(names) < 2 or self.targets != TargetsConfig():
+            return self
+        return self.replace(targets__names=list(names))
+
     def replace(self, **sections: Any) -> "TrackerConfig":
         """Copy with whole sections or ``section__field`` values replaced.
 

@@ -113,14 +113,15 @@ class DemoSimulation:
 
     def make(self, world: str | None, scenario: str) -> tuple[Any, Any]:
         """A new (simulator, agent) pair."""
-        from hsr_bridge.sim import SimulatedHSR, load_scenario, load_world
+        from hsr_bridge.sim import SimulatedHSR, load_scenario, load_world, track_world_targets
         from tracker.agent import TrackerAgent
 
         scen = load_scenario(scenario)
         w = load_world(world or scen.world)
         sim = SimulatedHSR(w, scen, self.config, seed=self.seed, realtime=self.realtime, render_rgb=True, sensing=self.sensing)
         sim.speed = self._speed
-        agent = TrackerAgent(self.config, world=w.world_map(), seed=self.seed, method=self.method)  # type: ignore[arg-type]
+        agent = TrackerAgent(track_world_targets(self.config, w), world=w.world_map(), seed=self.seed,
+                             method=self.method)  # type: ignore[arg-type]
         return sim, agent
 
     # SimulationControl --------------------------------------------------------------------

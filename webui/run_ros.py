@@ -142,6 +142,7 @@ def start_session(args: argparse.Namespace) -> RosSession:
         if refusal is not None:
             raise ValueError(refusal)
         check_address(args.host, args.port)
+    from hsr_bridge.detectors import track_detector_targets
     from hsr_bridge.ros.params import load_params
     from hsr_bridge.ros.ros_robot import RosRobot
     from tracker.agent import TrackerAgent
@@ -156,6 +157,7 @@ def start_session(args: argparse.Namespace) -> RosSession:
                          "pass --autostart or set topics.stop")
     config = apply_context_option(TrackerConfig.load(args.config) if args.config else TrackerConfig(), args.context,
                                   compare=args.compare_context)
+    config = track_detector_targets(config, params.detector)
     world_map, world = _world(args.world if args.world is not None else params.world, params)
     writer = None
     if args.log:  # before the robot: a log that cannot be created refuses the run (RunLogError) untouched

@@ -19,7 +19,7 @@ from tracker.agent import TrackerAgent
 from tracker.config import TrackerConfig
 from tracker.metrics import CycleRecord, TrialScorer
 
-from ..sim import SimulatedHSR, load_scenario, load_world
+from ..sim import SimulatedHSR, load_scenario, load_world, track_world_targets
 from ._truth import true_context
 
 __all__ = ["Budget", "Sensing", "TrialResult", "TIMING_COLUMNS", "run_trial", "with_budget"]
@@ -110,7 +110,7 @@ def run_trial(
     scen = load_scenario(scenario)
     world = load_world(scen.world)
     sim = SimulatedHSR(world, scen, config, seed=seed, sensing=sensing)
-    agent = TrackerAgent(config, world=world.world_map(), seed=seed, method=method,
+    agent = TrackerAgent(track_world_targets(config, world), world=world.world_map(), seed=seed, method=method,
                          context_truth=lambda: true_context(sim.ground_truth()))
     duration = duration_s if duration_s is not None else scen.duration_s
     scorer = TrialScorer()

@@ -70,3 +70,4 @@ from .world import StaticObject as StaticObject
 from .world import TargetSpec as TargetSpec
 from .world import World as World
 from .world import load_world as load_world
+from .world import track_world_targets as track_world_targets

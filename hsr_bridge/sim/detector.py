@@ -15,7 +15,7 @@ valid depth. Its parameters are :class:`hsr_bridge.sim.sensing.IdealDetectorPara
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -152,15 +152,26 @@ def detect(render: RenderResult, instances: tuple[Instance, ...], pose: np.ndarr
         point = point + params.point_noise_std_m * rng.standard_normal(3)
         score = float(np.clip(p * (SCORE_BASE + SCORE_PER_VISIBLE_FRACTION * vis.fraction), 0.0, 1.0))
         out.append(Detection(label=label, bbox=(float(bu0), float(bv0), float(bu1), float(bv1)), score=score,
-                             point=(float(point[0]), float(point[1]), float(point[2]))))
+                             point=(float(point[0]), float(point[1]), float(point[2])),
+                             target=inst.target if label == inst.label else None))
         target_found |= label == "target"
     if not target_found and params.p_e > 0:
         draw = rng.random(3)
         if draw[0] < params.p_e:
             fp = _false_positive(render, intrinsics, pose, params, draw[1:], rng)
             if fp is not None:
-                out.append(fp)
+                out.append(named_false_target(fp, instances, rng))
     return out
+
+
+def named_false_target(detection: Detection, instances: tuple[Instance, ...], rng: np.random.Generator) -> Detection:
+    """A false target detection as a detector that tells targets apart makes it: under the name of a
+    target drawn uniformly, in a world of several targets (one more draw from ``rng``); unchanged
+    (nameless) in a one-target world."""
+    names = [i.target for i in instances if i.target is not None]
+    if not names:
+        return detection
+    return replace(detection, target=names[int(rng.random() * len(names)) % len(names)])
 
 
 def _false_positive(render: RenderResult, intr: CameraIntrinsics, pose: np.ndarray, params: IdealDetectorParams,

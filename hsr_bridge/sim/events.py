@@ -21,7 +21,7 @@ from .world import SceneState, World
 __all__ = ["SimContext", "Director", "run_action", "HAND_CARRIER"]
 
 HAND_CARRIER = -1
-"""``carrier`` value while the target is moved by an unseen hand (orbit_target, move_target)."""
+"""``carriers`` value while a target is moved by an unseen hand (orbit_target, move_target)."""
 
 _HAND_OFFSET = (0.3, -0.15, 0.95)  # forward, left, height of a carried target's centre (m)
 _APPROACH_GAP = 0.15  # gap (m) between a person's body and the target they pick up
@@ -35,7 +35,8 @@ class SimContext(Protocol):
     state: SceneState
     dt: float
     time: float
-    carrier: int | None
+    carriers: list[int | None]
+    """Per target: the index of the person carrying it, :data:`HAND_CARRIER`, or None."""
     scenario_rng: np.random.Generator
     robot_radius: float
 
@@ -101,14 +102,24 @@ def _face(ctx: SimContext, person: int, point) -> None:
         ctx.state.people_heading[person] = math.atan2(d[1], d[0])
 
 
-def _approach_point(world: World, state: SceneState, person: int) -> np.ndarray:
-    """Where a person stands to pick up the target: the free spot nearest to them on rings
+def _target(world: World, params) -> int:
+    """The index of the target an action acts on (``target = "<name>"``; the world's first by default)."""
+    name = params.get("target")
+    return 0 if name is None else world.target_index(name)
+
+
+def _the(world: World, ti: int) -> str:
+    return f"the {world.targets[ti].name}"
+
+
+def _approach_point(world: World, state: SceneState, person: int, ti: int) -> np.ndarray:
+    """Where a person stands to pick up target ``ti``: the free spot nearest to them on rings
     around it (the target may stand well inside a table, within arm's reach of its edge)."""
     spec = world.people[person]
-    tgt = state.target_center[:2]
+    tgt = state.target_centers[ti, :2]
     here = state.people_xy[person]
     base = math.atan2(here[1] - tgt[1], here[0] - tgt[0])
-    r0 = spec.radius + world.target.radius + _APPROACH_GAP
+    r0 = spec.radius + world.targets[ti].radius + _APPROACH_GAP
     for r in r0 + 0.1 * np.arange(10):
         for k in range(16):
             a = base + (k + 1) // 2 * (math.pi / 8) * (1 if k % 2 else -1)
@@ -118,36 +129,37 @@ def _approach_point(world: World, state: SceneState, person: int) -> np.ndarray:
     return tgt + r0 * np.array([math.cos(base), math.sin(base)])
 
 
-def _put_down_spot(world: World, state: SceneState, person: int) -> np.ndarray:
-    """A spot beside the person (left, right, then front) where the target can stand; returns its centre."""
+def _put_down_spot(world: World, state: SceneState, person: int, ti: int) -> np.ndarray:
+    """A spot beside the person (left, right, then front) where target ``ti`` can stand; returns its centre."""
     spec = world.people[person]
+    target = world.targets[ti]
     x, y = state.people_xy[person]
     h = state.people_heading[person]
-    r = spec.radius + world.target.radius + _APPROACH_GAP
+    r = spec.radius + target.radius + _APPROACH_GAP
     for da in (math.pi / 2, -math.pi / 2, 0.8, -0.8, 0.0, math.pi):
         p = np.array([x + r * math.cos(h + da), y + r * math.sin(h + da)])
-        if not world.blocked_by_tall(p, world.target.radius + 0.02):
-            z = world.support_height(p, state) + 0.5 * world.target.height
+        if not world.blocked_by_tall(p, target.radius + 0.02):
+            z = world.support_height(p, state) + 0.5 * target.height
             return np.array([p[0], p[1], z])
-    return np.array([x, y, 0.5 * world.target.height])
+    return np.array([x, y, 0.5 * target.height])
 
 
-def _pick_up(ctx: SimContext, person: int, speed: float, pickup_s: float) -> Task:
-    goal = _approach_point(ctx.world, ctx.state, person)
+def _pick_up(ctx: SimContext, person: int, speed: float, pickup_s: float, ti: int) -> Task:
+    goal = _approach_point(ctx.world, ctx.state, person, ti)
     yield from _walk_to(ctx, person, goal, speed)
-    _face(ctx, person, ctx.state.target_center)
+    _face(ctx, person, ctx.state.target_centers[ti])
     yield from _wait(ctx, pickup_s)
-    ctx.carrier = person
-    ctx.log(f"{ctx.world.people[person].name} picked up the target")
+    ctx.carriers[ti] = person
+    ctx.log(f"{ctx.world.people[person].name} picked up {_the(ctx.world, ti)}")
     yield
 
 
-def _put_down(ctx: SimContext, person: int, pause_s: float) -> Task:
+def _put_down(ctx: SimContext, person: int, pause_s: float, ti: int) -> Task:
     yield from _wait(ctx, pause_s)
-    spot = _put_down_spot(ctx.world, ctx.state, person)
-    ctx.carrier = None
-    ctx.state.target_center = spot
-    ctx.log(f"{ctx.world.people[person].name} put the target down at ({spot[0]:.2f}, {spot[1]:.2f}, {spot[2]:.2f})")
+    spot = _put_down_spot(ctx.world, ctx.state, person, ti)
+    ctx.carriers[ti] = None
+    ctx.state.target_centers[ti] = spot
+    ctx.log(f"{ctx.world.people[person].name} put {_the(ctx.world, ti)} down at ({spot[0]:.2f}, {spot[1]:.2f}, {spot[2]:.2f})")
     yield
 
 
@@ -193,13 +205,14 @@ def _carry_away(ctx: SimContext, params) -> Task:
     speed = _rv(params, "speed_mps", rng, world.people[person].speed)
     pickup_s = params["pickup_s"].sample(rng)
     putdown_s = params["putdown_s"].sample(rng)
-    if ctx.carrier != person:  # a person already carrying it (after pick_up and a walk) carries it on
-        yield from _pick_up(ctx, person, speed, pickup_s)
+    ti = _target(world, params)
+    if ctx.carriers[ti] != person:  # a person already carrying it (after pick_up and a walk) carries it on
+        yield from _pick_up(ctx, person, speed, pickup_s, ti)
     start = ctx.state.people_xy[person].copy()
     goal = _carry_destination(ctx, person, params, start)
-    ctx.log(f"{world.people[person].name} carries the target to ({goal[0]:.2f}, {goal[1]:.2f})")
+    ctx.log(f"{world.people[person].name} carries {_the(world, ti)} to ({goal[0]:.2f}, {goal[1]:.2f})")
     yield from _walk_to(ctx, person, goal, speed)
-    yield from _put_down(ctx, person, putdown_s)
+    yield from _put_down(ctx, person, putdown_s, ti)
 
 
 def _walk(ctx: SimContext, params) -> Task:
@@ -273,7 +286,8 @@ def _slide_box(ctx: SimContext, params) -> Task:
     gap = params["gap_m"].sample(rng)
     speed = params["speed_mps"].sample(rng)
     robot = ctx.robot_xy()
-    tgt = state.target_center[:2]
+    ti = _target(world, params)
+    tgt = state.target_centers[ti, :2]
     u = robot - tgt
     n = float(np.hypot(u[0], u[1]))
     u = u / n if n > 1e-9 else np.array([1.0, 0.0])
@@ -281,32 +295,34 @@ def _slide_box(ctx: SimContext, params) -> Task:
     size = world.movables[i].size
     z = world.support_height(xy, state, exclude_box=i) + 0.5 * size[2]
     goal = np.array([xy[0], xy[1], z])
-    ctx.log(f"box {params['box']} slides to ({goal[0]:.2f}, {goal[1]:.2f}) between robot and target")
+    ctx.log(f"box {params['box']} slides to ({goal[0]:.2f}, {goal[1]:.2f}) between robot and {world.targets[ti].name}")
     yield from _move_box(ctx, i, goal, speed)
 
 
-def _move_target_along(ctx: SimContext, path: np.ndarray, speed: float) -> Task:
-    """Carry the target by hand along a polyline of 3D points at constant speed."""
-    ctx.carrier = HAND_CARRIER
+def _move_target_along(ctx: SimContext, path: np.ndarray, speed: float, ti: int) -> Task:
+    """Carry target ``ti`` by hand along a polyline of 3D points at constant speed."""
+    ctx.carriers[ti] = HAND_CARRIER
     for goal in path:
         while True:
-            pos = ctx.state.target_center
+            pos = ctx.state.target_centers[ti].copy()
             d = goal - pos
             dist = float(np.linalg.norm(d))
             step = speed * ctx.dt
             if dist <= step:
-                ctx.state.target_center = goal.copy()
+                ctx.state.target_centers[ti] = goal
                 yield
                 break
-            ctx.state.target_center = pos + d / dist * step
+            ctx.state.target_centers[ti] = pos + d / dist * step
             yield
-    ctx.carrier = None
+    ctx.carriers[ti] = None
 
 
 def _orbit_target(ctx: SimContext, params) -> Task:
     world, rng, state = ctx.world, ctx.scenario_rng, ctx.state
+    ti = _target(world, params)
+    target = world.targets[ti]
     robot = ctx.robot_xy()
-    tgt = state.target_center.copy()
+    tgt = state.target_centers[ti].copy()
     d0 = float(np.hypot(*(tgt[:2] - robot)))
     phi0 = math.atan2(tgt[1] - robot[1], tgt[0] - robot[0])
     speed = params["speed_mps"].sample(rng)
@@ -321,7 +337,7 @@ def _orbit_target(ctx: SimContext, params) -> Task:
         if attempt >= 30:
             dist = max(0.6, dist * (1.0 - (attempt - 29) / 40))
         p = robot + dist * np.array([math.cos(phi0 + sign * ang), math.sin(phi0 + sign * ang)])
-        if not world.blocked_by_tall(p, world.target.radius + 0.05) and world.free_for_person(p, 0.0):
+        if not world.blocked_by_tall(p, target.radius + 0.05) and world.free_for_person(p, 0.0):
             end = (p, sign * ang, dist)
             break
     if end is None:
@@ -332,10 +348,10 @@ def _orbit_target(ctx: SimContext, params) -> Task:
     angles = phi0 + np.linspace(0.0, sweep, n + 1)[1:]
     radii = np.linspace(d0, dist, n + 1)[1:]
     path = np.stack([robot[0] + radii * np.cos(angles), robot[1] + radii * np.sin(angles), np.full(n, tgt[2])], axis=1)
-    z_end = world.support_height(p, state) + 0.5 * world.target.height
+    z_end = world.support_height(p, state) + 0.5 * target.height
     path = np.vstack([path, [p[0], p[1], z_end]])
-    ctx.log(f"target moves {math.degrees(sweep):+.0f} deg around the robot to ({p[0]:.2f}, {p[1]:.2f}, {z_end:.2f})")
-    yield from _move_target_along(ctx, path, speed)
+    ctx.log(f"{target.name} moves {math.degrees(sweep):+.0f} deg around the robot to ({p[0]:.2f}, {p[1]:.2f}, {z_end:.2f})")
+    yield from _move_target_along(ctx, path, speed, ti)
 
 
 def run_action(ctx: SimContext, action: ActionSpec) -> Task:
@@ -348,15 +364,17 @@ def run_action(ctx: SimContext, action: ActionSpec) -> Task:
         return _carry_away(ctx, p)
     if k == "pick_up":
         person = world.person_index(p["person"])
-        return _pick_up(ctx, person, _rv(p, "speed_mps", rng, world.people[person].speed), p["pickup_s"].sample(rng))
+        return _pick_up(ctx, person, _rv(p, "speed_mps", rng, world.people[person].speed), p["pickup_s"].sample(rng),
+                        _target(world, p))
     if k == "put_down":
         def gen() -> Task:
             person = world.person_index(p["person"])
             speed = _rv(p, "speed_mps", rng, world.people[person].speed)
             for wp in p["waypoints"]:
                 yield from _walk_to(ctx, person, wp, speed)
-            if ctx.carrier == person:
-                yield from _put_down(ctx, person, p["putdown_s"].sample(rng))
+            ti = _target(world, p)
+            if ctx.carriers[ti] == person:
+                yield from _put_down(ctx, person, p["putdown_s"].sample(rng), ti)
         return gen()
     if k == "slide_box":
         return _slide_box(ctx, p)
@@ -365,12 +383,12 @@ def run_action(ctx: SimContext, action: ActionSpec) -> Task:
     if k == "orbit_target":
         return _orbit_target(ctx, p)
     if k == "move_target":
-        return _move_target_along(ctx, np.asarray([p["to"]], dtype=np.float64), p["speed_mps"].sample(rng))
+        return _move_target_along(ctx, np.asarray([p["to"]], dtype=np.float64), p["speed_mps"].sample(rng), _target(world, p))
     if k == "pass_by":
         return _pass_by(ctx, p)
     if k in ("hide_target", "show_target"):
         def toggle() -> Task:
-            ctx.state.target_present = k == "show_target"
+            ctx.state.target_present[_target(world, p)] = k == "show_target"
             yield
         return toggle()
     raise ValueError(f"unknown action {k!r}")

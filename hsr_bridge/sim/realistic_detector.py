@@ -52,7 +52,7 @@ import numpy as np
 from tracker.types import CameraIntrinsics, Detection
 
 from .camera import RenderResult
-from .detector import backproject
+from .detector import backproject, named_false_target
 from .sensing import RealisticDetectorParams
 from .world import World
 
@@ -147,6 +147,8 @@ class RealisticDetector:
         self.instances = world.instances
         self.intrinsics = intrinsics
         self.target_size_m = (2.0 * world.target.radius, world.target.height)
+        # A look-alike resembles the world's first target; taken for it, it carries its name (None in a one-target world).
+        self._lookalike_of = world.instances[world.target_id].target
         self.fy_detector = intrinsics.fy * params.detector_image_height_px / intrinsics.height
         self.detect_rng, self.box_rng, self.clutter_rng = detect_rng, box_rng, clutter_rng
         n = len(self.instances)
@@ -188,11 +190,11 @@ class RealisticDetector:
             r = float(recall(p, inst.height * self.fy_detector / z_true, fraction, in_image, bad[iid]))
             if not u[iid, 0] < r:
                 continue
-            label, score_factor = inst.label, 1.0
+            label, score_factor, name = inst.label, 1.0, inst.target
             if inst.kind == "target" and u[iid, 1] < p.target_as_object:
-                label = "object"
+                label, name = "object", None
             elif inst.kind == "lookalike" and confused[iid]:
-                label, score_factor = "target", inst.similarity
+                label, score_factor, name = "target", inst.similarity, self._lookalike_of
             rows = np.flatnonzero(mask.any(axis=1))
             cols = np.flatnonzero(mask.any(axis=0))
             bu0, bu1 = u0 + int(cols[0]), u0 + int(cols[-1]) + 1
@@ -209,11 +211,12 @@ class RealisticDetector:
                 continue
             point = backproject(0.5 * (box[0] + box[2]), 0.5 * (box[1] + box[3]), z, self.intrinsics, pose)
             score = float(np.clip(r * score_factor + p.score_noise_std * g[iid, 4], 0.0, 1.0))
-            out.append(Detection(label=label, bbox=box, score=score, point=(float(point[0]), float(point[1]), float(point[2]))))
+            out.append(Detection(label=label, bbox=box, score=score, point=(float(point[0]), float(point[1]), float(point[2])),
+                                 target=name))
         if c[0] < p.clutter_rate:
             clutter = self._clutter(depth, pose, c[1:])
             if clutter is not None:
-                out.append(clutter)
+                out.append(named_false_target(clutter, self.instances, self.clutter_rng))
         return out
 
     def _clutter(self, depth: np.ndarray, pose: np.ndarray, draw: np.ndarray) -> Detection | None:

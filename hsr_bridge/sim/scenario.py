@@ -39,6 +39,9 @@ ActionKind = Literal["walk", "pick_up", "put_down", "carry_away", "slide_box", "
                      "move_target", "hide_target", "show_target", "pass_by"]
 ACTION_KINDS: tuple[str, ...] = ("walk", "pick_up", "put_down", "carry_away", "slide_box", "move_box",
                                  "orbit_target", "move_target", "hide_target", "show_target", "pass_by")
+_TARGET_ACTIONS = ("pick_up", "put_down", "carry_away", "slide_box", "orbit_target", "move_target", "hide_target",
+                   "show_target")
+"""The actions that act on a target (``target = "<name>"``; the world's first by default)."""
 
 
 @dataclass(frozen=True)
@@ -158,6 +161,13 @@ def parse_action(t: TableReader, world: World) -> ActionSpec:
         if nm not in [x.name for x in world.movables]:
             t.fail("box", f"world {world.name!r} has no movable box {nm!r} (has {[x.name for x in world.movables]})")
         p["box"] = nm
+
+    if kind in _TARGET_ACTIONS and t.has("target"):  # which target it acts on: the world's first unless named
+        names = [x.name for x in world.targets]
+        nm = t.string("target")
+        if nm not in names:
+            t.fail("target", f"world {world.name!r} has no target {nm!r} (has {names})")
+        p["target"] = nm
 
     if kind == "walk":
         person()

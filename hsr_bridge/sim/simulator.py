@@ -37,14 +37,42 @@ from .sensing import SensingParams, resolve_sensing, stream
 from .sensors import SensorSuite
 from .world import BASE_BLOCK_HEIGHT, SceneState, World, load_world
 
-__all__ = ["TargetStatus", "SimGroundTruth", "SimParams", "SimulatedHSR"]
+__all__ = ["TargetStatus", "TargetTruth", "SimGroundTruth", "SimParams", "SimulatedHSR"]
 
 TargetStatus = Literal["visible", "occluded", "out_of_fov", "carried", "hidden"]
 
 
 @dataclass(frozen=True)
+class TargetTruth:
+    """What really is of one target, at the time of the last rendered frame.
+
+    Attributes:
+        name: the target's name in the world.
+        position: (3,) true centre, in ``map``.
+        position_odom: (3,) the same point in the frame the robot believes it is in.
+        velocity: (3,) velocity (m/s, ``map``) over the last physics step.
+        visible: enough unoccluded pixels in the current image.
+        status: as :attr:`SimGroundTruth.target_status`.
+        carried_by: index of the person carrying it, or None.
+        visible_fraction: visible / unoccluded pixels.
+    """
+
+    name: str
+    position: np.ndarray
+    position_odom: np.ndarray
+    velocity: np.ndarray
+    visible: bool
+    status: TargetStatus
+    carried_by: int | None
+    visible_fraction: float
+
+
+@dataclass(frozen=True)
 class SimGroundTruth:
     """What really is, at the time of the last rendered frame; a :class:`tracker.metrics.GroundTruth`.
+
+    The ``target_*`` fields and ``carried_by`` are the world's first target's; ``targets`` has every
+    target's.
 
     Attributes:
         t: simulation time (s).
@@ -65,6 +93,7 @@ class SimGroundTruth:
         people_positions: (P, 3) positions (x, y, 0) of the people.
         box_centers: (B, 3) centres of the movable boxes.
         target_visible_fraction: visible / unoccluded target pixels.
+        targets: every target's truth, in the world's order.
     """
 
     t: float
@@ -79,6 +108,7 @@ class SimGroundTruth:
     people_positions: np.ndarray
     box_centers: np.ndarray
     target_visible_fraction: float = 0.0
+    targets: tuple[TargetTruth, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -170,11 +200,12 @@ class SimulatedHSR:
         self._steps = 0
         self.time = 0.0
         self.events_log: list[tuple[float, str]] = []
-        self.carrier: int | None = None
+        self.carriers: list[int | None] = [None] * len(self.world.targets)
         self.state: SceneState = self.world.initial_state()
         st = self.scenario.start
         if st.target_jitter_m > 0:
-            self.state.target_center[:2] += start_rng.uniform(-st.target_jitter_m, st.target_jitter_m, 2)
+            for center in self.state.target_centers:
+                center[:2] += start_rng.uniform(-st.target_jitter_m, st.target_jitter_m, 2)
         if st.people_jitter_m > 0 and len(self.state.people_xy):
             self.state.people_xy += start_rng.uniform(-st.people_jitter_m, st.people_jitter_m, self.state.people_xy.shape)
         q = self.world.robot_start.as_array()
@@ -186,7 +217,7 @@ class SimulatedHSR:
             q[3:5] = look_at_angles(q, self.state.target_center, self.config.head)
         self.robot = HSRModel(self.config.limits, RobotConfiguration.from_array(q), self.model_params)
         self.sensors = SensorSuite(self.sensing, self.world, self.intrinsics, self.config.head, seed=self.seed, start=self.robot.q)
-        self._target_velocity = np.zeros(3)
+        self._target_velocity = np.zeros_like(self.state.target_centers)
         self.director = Director(self.scenario, self)
         self._visible_since: float | None = None
         self._wall_anchor = (_time.monotonic(), self.time)
@@ -218,6 +249,11 @@ class SimulatedHSR:
     def done(self) -> bool:
         """True once the scenario's duration has elapsed."""
         return self.time >= self.scenario.duration_s
+
+    @property
+    def carrier(self) -> int | None:
+        """Who carries the first target: a person's index, :data:`~.events.HAND_CARRIER`, or None."""
+        return self.carriers[0]
 
     # -- SimContext for the scenario's tasks ---------------------------------------------------
     def robot_xy(self) -> np.ndarray:
@@ -264,11 +300,12 @@ class SimulatedHSR:
 
     def step_physics(self) -> None:
         """One fixed physics step of dt = 1 / frame_rate."""
-        target_before = self.state.target_center.copy()
+        targets_before = self.state.target_centers.copy()
         self.director.step(self.tracking_duration())
-        if self.carrier is not None and self.carrier >= 0:
-            self.state.target_center = hand_position(self.world, self.state, self.carrier)
-        self._target_velocity = (self.state.target_center - target_before) / self.dt
+        for i, carrier in enumerate(self.carriers):
+            if carrier is not None and carrier >= 0:
+                self.state.target_centers[i] = hand_position(self.world, self.state, carrier)
+        self._target_velocity = (self.state.target_centers - targets_before) / self.dt
         rects, circles = self._obstacles()
         base_before = self.robot.q[:3].copy()
         self.robot.step(self.dt, self.time, rects, circles)
@@ -312,9 +349,9 @@ class SimulatedHSR:
         pose = camera_pose(q, self.config.head)
         r = self.camera.render(pose, self.primitives(), self.world.num_ids, colors=self._colors, rgb=self.render_rgb)
         self._last_render = r
-        vis = visibility(r, self.world.target_id) if self.state.target_present else InstanceVisibility(0, 0)
-        self._target_vis = vis
-        visible = vis.is_visible(self.truth_visibility)
+        self._target_vis = [visibility(r, self.world.target_id + i) if present else InstanceVisibility(0, 0)
+                            for i, present in enumerate(self.state.target_present)]
+        visible = self._target_vis[0].is_visible(self.truth_visibility)  # the scenario's triggers watch the first
         if visible:
             if self._visible_since is None:
                 self._visible_since = self.time
@@ -348,12 +385,34 @@ class SimulatedHSR:
     # -- ground truth --------------------------------------------------------------------------
     def ground_truth(self) -> SimGroundTruth:
         """The true state at the last rendered frame (see :class:`SimGroundTruth`)."""
-        vis = self._target_vis
+        people = np.column_stack([self.state.people_xy, np.zeros(len(self.state.people_xy))]) if len(self.state.people_xy) else np.zeros((0, 3))
+        to_odom = odom_from_map(self.robot.q[:3], self.sensors.believed_base)
+        targets = tuple(self._target_truth(i, to_odom) for i in range(len(self.world.targets)))
+        first = targets[0]
+        return SimGroundTruth(
+            t=self.time,
+            q=self.robot.configuration,
+            q_true=self.robot.configuration,
+            target_position=first.position,
+            target_position_odom=first.position_odom,
+            target_velocity=first.velocity,
+            target_visible=first.visible,
+            target_status=first.status,
+            carried_by=first.carried_by,
+            people_positions=people,
+            box_centers=self.state.box_centers.copy(),
+            target_visible_fraction=first.visible_fraction,
+            targets=targets,
+        )
+
+    def _target_truth(self, i: int, to_odom: np.ndarray) -> TargetTruth:
+        vis = self._target_vis[i]
         visible = vis.is_visible(self.truth_visibility)
+        carrier = self.carriers[i]
         status: TargetStatus
-        if not self.state.target_present:
+        if not self.state.target_present[i]:
             status = "hidden"
-        elif self.carrier is not None:
+        elif carrier is not None:
             status = "carried"
         elif visible:
             status = "visible"
@@ -361,20 +420,14 @@ class SimulatedHSR:
             status = "out_of_fov"
         else:
             status = "occluded"
-        people = np.column_stack([self.state.people_xy, np.zeros(len(self.state.people_xy))]) if len(self.state.people_xy) else np.zeros((0, 3))
-        to_odom = odom_from_map(self.robot.q[:3], self.sensors.believed_base)
-        target = self.state.target_center.copy()
-        return SimGroundTruth(
-            t=self.time,
-            q=self.robot.configuration,
-            q_true=self.robot.configuration,
-            target_position=target,
-            target_position_odom=to_odom[:3, :3] @ target + to_odom[:3, 3],
-            target_velocity=self._target_velocity.copy(),
-            target_visible=bool(visible),
-            target_status=status,
-            carried_by=self.carrier if (self.carrier is not None and self.carrier >= 0) else None,
-            people_positions=people,
-            box_centers=self.state.box_centers.copy(),
-            target_visible_fraction=vis.fraction,
+        position = self.state.target_centers[i].copy()
+        return TargetTruth(
+            name=self.world.targets[i].name,
+            position=position,
+            position_odom=to_odom[:3, :3] @ position + to_odom[:3, 3],
+            velocity=self._target_velocity[i].copy(),
+            visible=bool(visible),
+            status=status,
+            carried_by=carrier if (carrier is not None and carrier >= 0) else None,
+            visible_fraction=vis.fraction,
         )

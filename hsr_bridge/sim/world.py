@@ -1,7 +1,9 @@
-"""World model of the built-in simulator: a room of boxes and cylinders, a target, people, a robot.
+"""World model of the built-in simulator: a room of boxes and cylinders, targets, people, a robot.
 
 A world file (``assets/worlds/*.toml``, format in ``hsr_bridge/sim/README.md``) describes the
-initial state. The mutable part of the world (movable boxes, the target, people) lives in a
+initial state: one ``[target]``, or several named ``[[targets]]`` (the first is the one the
+scenario scripts act on unless an action names another). The mutable part of the world
+(movable boxes, the targets, people) lives in a
 :class:`SceneState`; :meth:`World.primitives` turns a state into the list of geometric
 primitives that the camera casts rays against, the base collides with, and
 :meth:`World.meshes` draws.
@@ -11,7 +13,7 @@ Instance ids (the values of the label image):
 * 0: nothing (no hit, or beyond range)
 * 1: the floor
 * 2 .. 1+S: static objects (room walls first, then ``[[static]]`` entries in file order)
-* then one id per movable box, then the target, then one id per person (body and head share it)
+* then one id per movable box, then one per target, then one per person (body and head share it)
 * then one id per look-alike (a distractor that a detector may take for the target)
 
 Every object has a ``surface`` (``"matte"``, ``"dark"`` or ``"shiny"``) that the depth camera's
@@ -28,6 +30,7 @@ from typing import Literal
 
 import numpy as np
 
+from tracker.config import TrackerConfig
 from tracker.types import BoxOccluder, RobotConfiguration, WorldMap
 
 from .files import SimulationFileError, TableReader, read_toml, resolve_asset
@@ -46,6 +49,7 @@ __all__ = [
     "SceneState",
     "World",
     "load_world",
+    "track_world_targets",
     "NO_HIT_ID",
     "FLOOR_ID",
 ]
@@ -92,6 +96,8 @@ class Instance:
         height: physical height (m) of the whole object (a detector's apparent size); 0 for
             the floor and nothing.
         similarity: how much a look-alike resembles the target, in [0, 1]; 0 for anything else.
+        target: the name a detector that tells targets apart gives a target (worlds of several
+            targets); None for everything else and in a one-target world.
     """
 
     id: int
@@ -102,6 +108,7 @@ class Instance:
     surface: Surface = "matte"
     height: float = 0.0
     similarity: float = 0.0
+    target: str | None = None
 
 
 @dataclass(frozen=True)
@@ -143,9 +150,10 @@ class Lookalike:
 
 @dataclass(frozen=True)
 class TargetSpec:
-    """The tracked object, a bottle-sized vertical cylinder; ``position`` is its centre."""
+    """A tracked object, a bottle-sized vertical cylinder; ``position`` is its centre."""
 
     position: tuple[float, float, float]
+    name: str = "target"
     radius: float = 0.035
     height: float = 0.25
     color: tuple[int, int, int] = _DEFAULT_COLORS["target"]
@@ -185,20 +193,25 @@ class SceneState:
 
     Attributes:
         box_centers: (B, 3) centres of the movable boxes.
-        target_center: (3,) centre of the target cylinder.
-        target_present: False while a scenario has hidden the target (it renders nowhere).
+        target_centers: (T, 3) centres of the target cylinders, in the world's order.
+        target_present: (T,) False while a scenario has hidden a target (it renders nowhere).
         people_xy: (P, 2) positions of the people.
         people_heading: (P,) headings (rad) of the people.
     """
 
     box_centers: np.ndarray
-    target_center: np.ndarray
-    target_present: bool
+    target_centers: np.ndarray
+    target_present: np.ndarray
     people_xy: np.ndarray
     people_heading: np.ndarray
 
+    @property
+    def target_center(self) -> np.ndarray:
+        """(3,) centre of the first target (a view: writing into it moves the target)."""
+        return self.target_centers[0]
+
     def copy(self) -> "SceneState":
-        return SceneState(self.box_centers.copy(), self.target_center.copy(), self.target_present,
+        return SceneState(self.box_centers.copy(), self.target_centers.copy(), self.target_present.copy(),
                           self.people_xy.copy(), self.people_heading.copy())
 
 
@@ -211,7 +224,7 @@ class World:
         bounds: (x_min, x_max, y_min, y_max) of the free floor (m); room walls lie just outside.
         statics: walls and furniture.
         movables: boxes scenarios may move.
-        target: the tracked object.
+        targets: the tracked objects (one, or several with distinct names).
         people: people (their start positions).
         robot_start: the robot's start configuration.
         lookalikes: distractors that resemble the target.
@@ -224,7 +237,7 @@ class World:
     bounds: tuple[float, float, float, float]
     statics: tuple[StaticObject, ...]
     movables: tuple[MovableBox, ...]
-    target: TargetSpec
+    targets: tuple[TargetSpec, ...]
     people: tuple[PersonSpec, ...]
     robot_start: RobotConfiguration
     lookalikes: tuple[Lookalike, ...] = ()
@@ -239,8 +252,10 @@ class World:
             inst.append(Instance(len(inst), s.name, "static", None, s.color, s.surface, _shape_height(s.shape)))
         for m in self.movables:
             inst.append(Instance(len(inst), m.name, "movable", _KIND_LABEL["movable"], m.color, m.surface, float(m.size[2])))
-        t = self.target
-        inst.append(Instance(len(inst), "target", "target", "target", t.color, t.surface, float(t.height)))
+        named = len(self.targets) > 1
+        for t in self.targets:
+            inst.append(Instance(len(inst), t.name, "target", "target", t.color, t.surface, float(t.height),
+                                 target=t.name if named else None))
         for p in self.people:
             inst.append(Instance(len(inst), p.name, "person", "person", p.color, p.surface, p.height))
         for a in self.lookalikes:
@@ -254,12 +269,24 @@ class World:
         return 2 + len(self.statics)
 
     @property
+    def target(self) -> TargetSpec:
+        """The first target (the one of a one-target world)."""
+        return self.targets[0]
+
+    @property
     def target_id(self) -> int:
+        """The first target's id; the others follow it."""
         return self.first_movable_id + len(self.movables)
 
     @property
     def first_person_id(self) -> int:
-        return self.target_id + 1
+        return self.target_id + len(self.targets)
+
+    def target_index(self, name: str) -> int:
+        for i, t in enumerate(self.targets):
+            if t.name == name:
+                return i
+        raise KeyError(f"world {self.name!r} has no target {name!r} (has {[t.name for t in self.targets]})")
 
     @property
     def first_lookalike_id(self) -> int:
@@ -285,8 +312,8 @@ class World:
     def initial_state(self) -> SceneState:
         return SceneState(
             box_centers=np.array([m.center for m in self.movables], dtype=np.float64).reshape(-1, 3),
-            target_center=np.array(self.target.position, dtype=np.float64),
-            target_present=True,
+            target_centers=np.array([t.position for t in self.targets], dtype=np.float64).reshape(-1, 3),
+            target_present=np.ones(len(self.targets), dtype=bool),
             people_xy=np.array([p.position for p in self.people], dtype=np.float64).reshape(-1, 2),
             people_heading=np.array([p.heading for p in self.people], dtype=np.float64),
         )
@@ -300,8 +327,9 @@ class World:
         out: list[tuple[int, Primitive]] = []
         for i, m in enumerate(self.movables):
             out.append((self.first_movable_id + i, Box(tuple(map(float, state.box_centers[i])), m.size)))
-        if state.target_present:
-            out.append((self.target_id, Cylinder(tuple(map(float, state.target_center)), self.target.radius, self.target.height)))
+        for i, t in enumerate(self.targets):
+            if state.target_present[i]:
+                out.append((self.target_id + i, Cylinder(tuple(map(float, state.target_centers[i])), t.radius, t.height)))
         for i, p in enumerate(self.people):
             body, head = p.primitives(state.people_xy[i])
             out.append((self.first_person_id + i, body))
@@ -315,7 +343,7 @@ class World:
 
     def meshes(self, state: SceneState | None = None) -> list[tuple[str, object, tuple[int, int, int]]]:
         """(name, trimesh.Trimesh, rgb) per instance, built from :meth:`primitives` (same source
-        as the ray caster). Names: ``floor``, ``static/<n>``, ``movable/<n>``, ``target``, ``person/<n>``,
+        as the ray caster). Names: ``floor``, ``static/<n>``, ``movable/<n>``, the target's name, ``person/<n>``,
         ``lookalike/<n>``.
         """
         import trimesh
@@ -406,6 +434,11 @@ class World:
         return replace(self, robot_start=q)
 
 
+def track_world_targets(config: TrackerConfig, world: World) -> TrackerConfig:
+    """``config`` tracking ``world``'s targets by their names (see :meth:`TrackerConfig.tracking`)."""
+    return config.tracking([t.name for t in world.targets])
+
+
 def _shape_height(shape: Primitive) -> float:
     lo, hi = aabb(shape)
     return float(hi[2] - lo[2])
@@ -477,15 +510,26 @@ def _parse_world(path: Path, data: dict) -> World:
                                    t.color("color", _DEFAULT_COLORS["movable"]), surface_of(t)))
         t.finish()
 
-    tt = top.table("target")
-    target = TargetSpec(
-        position=tt.vector("position", 3),
-        radius=tt.number("radius", 0.035, positive=True),
-        height=tt.number("height", 0.25, positive=True),
-        color=tt.color("color", _DEFAULT_COLORS["target"]),
-        surface=surface_of(tt),
-    )
-    tt.finish()
+    def target_of(tt: TableReader, name: str) -> TargetSpec:
+        spec = TargetSpec(
+            position=tt.vector("position", 3),
+            name=name,
+            radius=tt.number("radius", 0.035, positive=True),
+            height=tt.number("height", 0.25, positive=True),
+            color=tt.color("color", _DEFAULT_COLORS["target"]),
+            surface=surface_of(tt),
+        )
+        tt.finish()
+        return spec
+
+    if top.has("targets"):
+        if top.has("target"):
+            top.fail("target", "give one [target] or several [[targets]], not both")
+        targets = [target_of(t, unique_name(t)) for t in top.tables("targets")]
+        if not targets:
+            top.fail("targets", "expected at least one [[targets]] entry")
+    else:
+        targets = [target_of(top.table("target"), "target")]
 
     people: list[PersonSpec] = []
     for t in top.tables("people", []):
@@ -521,7 +565,7 @@ def _parse_world(path: Path, data: dict) -> World:
     look = rt.boolean("look_at_target", True)
     rt.finish()
     top.finish()
-    return World(name=name, bounds=bounds, statics=tuple(statics), movables=tuple(movables), target=target,
+    return World(name=name, bounds=bounds, statics=tuple(statics), movables=tuple(movables), targets=tuple(targets),
                  people=tuple(people), robot_start=RobotConfiguration(*q), lookalikes=tuple(lookalikes), look_at_target=look,
                  floor_color=floor_color, source=path)
 
