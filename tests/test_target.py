@@ -12,6 +12,7 @@ from hsr_bridge.evaluation._truth import true_context
 from hsr_bridge.sim import SimulatedHSR, load_scenario, load_world, track_world_targets
 from tracker.agent import TrackerAgent
 from tracker.association import frames_by_target
+from tracker.attention import TargetValue, choose_target
 from tracker.config import TrackerConfig
 from tracker.metrics import RELOCATION_DISTANCE_M
 from tracker.particles import ParticleBelief
@@ -32,12 +33,14 @@ def _named(frame: Frame, name: str) -> Frame:
 def _episode(scenario: str, method: str, seed: int, *, duration_s: float = 20.0, config: TrackerConfig = CFG,
              name: str | None = None):
     """Every cycle's command, estimate, context belief and particle sum over a seeded realistic episode
-    (its target detections named ``name``, if given)."""
+    (its target detections named ``name``, and that target pinned, if given)."""
     scen = load_scenario(scenario)
     world = load_world(scen.world)
     sim = SimulatedHSR(world, scen, config, seed=seed, sensing="realistic")
     agent = TrackerAgent(config, world=world.world_map(), seed=seed, method=method,
                          context_truth=lambda: true_context(sim.ground_truth()))
+    if name is not None:
+        agent.pin_target(name)
     rows, t0 = [], None
     while True:
         frame = sim.observe()
@@ -67,8 +70,8 @@ def test_a_second_target_keeps_its_own_belief_and_leaves_the_served_cycle_unchan
     two, rows_two = _episode("occlusion", "despot", 3, duration_s=12.0, name="cup",
                              config=CFG.replace(targets__names=["cup", "keys"]))
     assert two.served.name == "cup" and list(two.targets) == ["cup", "keys"]
-    # The detector names the bottle "cup": the served cup's cycle is the one-target agent's (the keys'
-    # filter draws from a stream of its own and takes no detection of the cup's).
+    # The detector names the bottle "cup", and the operator pins the cup: its cycle is the one-target
+    # agent's (the keys' filter draws from a stream of its own and takes no detection of the cup's).
     assert np.array_equal(np.array(rows_one), np.array(rows_two), equal_nan=True)
     cup, keys = two.targets["cup"], two.targets["keys"]
     assert keys.filter is not None and keys.filter is not cup.filter
@@ -218,3 +221,51 @@ def test_every_target_of_a_simulated_world_is_tracked_from_its_own_detections(sc
         # than any other (they stand 0.4-0.6 m apart)
         error = {other: float(np.linalg.norm(track.filter.estimate() - p)) for other, p in truth.items()}
         assert min(error, key=error.get) == name and error[name] < RELOCATION_DISTANCE_M, (name, error)
+
+
+def _value(unseen_s, relocation=1.0, priority=1.0, failed=False):
+    return TargetValue(unseen_s=unseen_s, relocation=relocation, priority=priority, failed=failed)
+
+
+def test_the_served_target_is_the_one_of_highest_priority_times_time_unseen_times_relocation_chance():
+    choose = lambda values, **kw: choose_target(values, **{"served": "cup", "served_since_s": 60.0, "found": (),  # noqa: E731
+                                                           "attention": "value", "config": CFG, **kw})
+    # v = w u p: keys 1 x 10 x 0.5 = 5 beats pen 1 x 20 x 0.2 = 4; the cup in view has 0
+    values = {"cup": _value(0.0), "keys": _value(10.0, 0.5), "pen": _value(20.0, 0.2)}
+    assert [round(v.value, 6) for v in values.values()] == [0.0, 5.0, 4.0]
+    assert choose(values) == "keys"
+    assert choose({**values, "pen": _value(20.0, 0.2, priority=2.0)}) == "pen"  # w = 2: 8 > 5
+    assert choose({**values, "keys": _value(10.0, 0.5, failed=True)}) == "pen"  # Irrecoverable: skipped
+    assert choose({"cup": _value(0.0), "keys": _value(0.0)}) == "cup"  # all in view: keep the served
+    # within min_dwell_s of a switch the served target is kept, unless it was just found
+    assert choose(values, served_since_s=CFG.targets.min_dwell_s / 2) == "cup"
+    assert choose(values, served_since_s=CFG.targets.min_dwell_s / 2, found=("cup",)) == "keys"
+    # a failed served target is left at once; with every target failed the served one stays
+    assert choose({**values, "cup": _value(0.0, failed=True)}, served_since_s=0.0) == "keys"
+    assert choose({n: _value(5.0, failed=True) for n in values}) == "cup"
+
+
+def test_the_turns_baseline_serves_each_target_for_its_dwell_time_in_order():
+    values = {"cup": _value(0.0), "keys": _value(10.0, failed=True), "pen": _value(0.0)}
+    turns = dict(found=(), attention="turns", config=CFG)
+    assert choose_target(values, served="cup", served_since_s=CFG.targets.dwell_s - 0.1, **turns) == "cup"
+    assert choose_target(values, served="cup", served_since_s=CFG.targets.dwell_s, **turns) == "pen"  # keys failed
+    assert choose_target(values, served="pen", served_since_s=CFG.targets.dwell_s, **turns) == "cup"
+
+
+def test_a_target_lost_for_good_does_not_stop_the_robot_while_another_is_tracked():
+    cfg = CFG.replace(context__irrecoverable_timeout_s=4.0)
+    world = load_world("lab_two_targets")
+    config = track_world_targets(cfg, world)
+    sim = SimulatedHSR(world, None, config, seed=2, sensing="ideal")  # a static world: nothing moves
+    agent = TrackerAgent(config, world=world.world_map(), seed=2, method="despot")
+    sim.state.target_present[1] = False  # the mug is never seen: it is declared Irrecoverable after 4 s
+    notes = []
+    for _ in range(100):
+        snap = agent.step(sim.observe())
+        sim.command(snap.command)
+        notes += snap.events
+    assert agent.targets["mug"].failed and not agent.targets["bottle"].failed
+    assert "mug not found for 4 s: Irrecoverable" in notes and not snap.failed
+    assert agent.served.name == "bottle" and snap.action is not None  # the robot serves the bottle on
+    assert [p.served for p in snap.targets] == [True, False] and [p.failed for p in snap.targets] == [False, True]

@@ -24,22 +24,25 @@ from any thread; they are validated at once and applied at the start of the next
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Callable
 
 import numpy as np
 
+from .action_models import build_action_models
 from .association import frames_by_target
+from .attention import choose_target, target_value
 from .config import TrackerConfig, check_target_names
 from .decision import DecisionInput, Method, method_spec
 from .executors import Executor, ExecutorInput, make_executor
 from .features import Features
 from .kinematics import camera_pose
 from .operator import OVERRIDE_ACTIONS, OperatorEvent, OperatorInputs
-from .people import PersonTracks, person_occluders
+from .people import PERSON_OCCLUDER, PersonTracks, person_occluders
 from .safety import SafetyLayer, is_limit_note
-from .snapshot import ActionStatus, Override, Snapshot
-from .target import TargetTrack
+from .snapshot import ActionStatus, Override, Snapshot, TargetSnapshot
+from .target import TargetTrack, TargetUpdate
 from .types import Action, Command, Context, Frame, Occluder, WorldMap
 from .view_selection import ViewPlanner
 
@@ -84,6 +87,7 @@ class TrackerAgent:
         if spec.context == "oracle" and context_truth is None:
             raise ValueError(f"decision method {self.method!r} reads the true context: give context_truth (evaluation only)")
         self._context_truth = context_truth if spec.context == "oracle" else None
+        self.attention = spec.attention or config.targets.attention  # how the served target is chosen among several
         self._rng = rng if rng is not None else np.random.default_rng(seed)
         self.operator = OperatorInputs(config.agent, world)
         self.safety = SafetyLayer(config)
@@ -91,6 +95,8 @@ class TrackerAgent:
         # it runs (a wall-clock budget) never shifts the filter's or the view selection's draws.
         self.policy = spec.make_policy(config, self._rng.spawn(1)[0])
         self.targets: dict[str, TargetTrack] = {}
+        self.pinned: str | None = None  # the operator's: serve this target only
+        self._priorities: dict[str, float] = {}  # the operator's w_t, over the configuration's
         self._reset_state()
 
     def _reset_state(self) -> None:
@@ -100,6 +106,7 @@ class TrackerAgent:
         for name in names[1:]:
             self._add_target(name)
         self.served: TargetTrack = self.targets[names[0]]
+        self._served_since: float | None = None
         self.crowd = PersonTracks(cfg.agent)
         self.views = ViewPlanner(cfg, self.world, self._rng)
         self._last_t: float | None = None
@@ -123,14 +130,24 @@ class TrackerAgent:
         if name not in self.targets or len(self.targets) == 1:
             return  # removed meanwhile by another input, or the last one (refused when asked)
         self.targets = {n: t for n, t in self.targets.items() if n != name}
+        if self.pinned == name:
+            self.pinned = None
         if self.served.name == name:
-            self.served = next(iter(self.targets.values()))
-            self._action = None  # replan for the target served now
+            self._serve(next(iter(self.targets)), None)
+
+    def _serve(self, name: str, t: float | None) -> None:
+        self.served, self._served_since = self.targets[name], t
+        self._action = None  # replan for the target served now
+        self._prev_context = None
+
+    def priority(self, name: str) -> float:
+        """w_t of a target: the operator's, else the configuration's (:mod:`tracker.attention`)."""
+        return self._priorities.get(name, self.config.targets.priority(name))
 
     @property
     def failed(self) -> bool:
-        """The served target was declared Irrecoverable (the base holds still until the operator resumes)."""
-        return self.served.failed
+        """Every target was declared Irrecoverable (the base holds still until the operator resumes)."""
+        return all(track.failed for track in self.targets.values())
 
     # ------------------------------------------------------- operator inputs
     @property
@@ -198,6 +215,34 @@ class TrackerAgent:
             raise ValueError(f"target: {name!r} is the only target; add another before removing it")
         self.operator.queue("remove target", name, lambda: self._remove_target(name))
 
+    def pin_target(self, name: str | None) -> None:
+        """Serve only ``name`` from the next cycle (None: let the agent choose again).
+
+        Raises:
+            ValueError: no target has that name.
+        """
+        if name is not None and name not in self.targets:
+            raise ValueError(f"target: no target named {name!r} (tracked: {', '.join(self.targets)})")
+        self.operator.queue("pin target", name or "", lambda: self._pin(name))
+
+    def _pin(self, name: str | None) -> None:
+        self.pinned = name if name in self.targets else None
+        if self.pinned is not None and self.served.name != self.pinned:
+            self._serve(self.pinned, self._last_t)
+
+    def set_target_priority(self, name: str, priority: float) -> None:
+        """Set w_t of a target (from the next cycle).
+
+        Raises:
+            ValueError: no target has that name, or ``priority`` is not a finite number > 0.
+        """
+        if name not in self.targets:
+            raise ValueError(f"target: no target named {name!r} (tracked: {', '.join(self.targets)})")
+        if isinstance(priority, bool) or not (isinstance(priority, (int, float)) and math.isfinite(priority) and priority > 0):
+            raise ValueError(f"target priority: expected a finite number > 0, got {priority!r}")
+        self.operator.queue("target priority", f"{name} {float(priority):g}",
+                            lambda: self._priorities.__setitem__(name, float(priority)))
+
     def reset(self) -> None:
         """Forget everything the tracker believes (operator markers stay)."""
         self.operator.queue("reset", "", self._reset_state)
@@ -235,9 +280,14 @@ class TrackerAgent:
         passersby = self.crowd.update(seen_people, frame.t)
         pose = camera_pose(q, cfg.head)
         markers = self.operator.markers
+        seen_before = {name: track.seen for name, track in self.targets.items()}
+        alone = len(self.targets) == 1
         updates = {name: track.update(frames[name], sensed[name], pose=pose, dt=dt, markers=markers, people=people,
-                                      action=self._action, status=self._status, policy=self.policy, events=events)
+                                      action=self._action, status=self._status, policy=self.policy, events=events,
+                                      alone=alone)
                    for name, track in self.targets.items()}
+        if not alone:
+            self._attend(frame, q, updates, seen_before, passersby, events)
         served = self.served
         now = updates[served.name]
         pf = served.filter
@@ -271,6 +321,11 @@ class TrackerAgent:
             relocation=self.policy.explanation[0].copy(),
             shadow_context_belief=None if shadow is None else shadow.belief,
             shadow_context_estimator=None if shadow is None or shadow.context is None else shadow.estimator,
+            targets=tuple(TargetSnapshot(name=name, t=frame.t, estimate=updates[name].estimate,
+                                         context_belief=track.context.belief.copy(), theta=updates[name].theta,
+                                         action=self._action if track is served else None, failed=track.failed,
+                                         served=track is served)
+                          for name, track in self.targets.items()),
         )
         self.last_snapshot = snap
         return snap
@@ -295,7 +350,7 @@ class TrackerAgent:
         inp = ExecutorInput(t=frame.t, q=q, features=features, estimate=estimate, q_star=self.views.q_star,
                             people=taker, world=self.world)
         planner_failed = False
-        if self.failed or self.operator.override == "stop":
+        if self.served.failed or self.operator.override == "stop":
             command, self._status = Command.stop(), "idle"
         else:
             if replan:
@@ -337,6 +392,35 @@ class TrackerAgent:
         # Routine limit clamps happen every cycle; only what the operator should see goes in the notes.
         events.extend(r for r in reasons if not is_limit_note(r))
         return command
+
+    def _attend(self, frame: Frame, q: np.ndarray, updates: dict[str, TargetUpdate], seen_before: dict[str, bool],
+                passersby: np.ndarray, events: list[str]) -> None:
+        """Choose the target to serve at a replanning point (:mod:`tracker.attention`)."""
+        cfg = self.config
+        if self._served_since is None:
+            self._served_since = frame.t
+        if self.pinned is not None:
+            return
+        found = [n for n, t in self.targets.items() if t.seen and not seen_before.get(n, False)]
+        lost = [n for n, t in self.targets.items() if seen_before.get(n, False) and not t.seen]
+        due = (updates[self.served.name].completed or found or lost or self.served.failed or self._action is None
+               or self.attention == "turns")
+        if not due:
+            return
+        values = {}
+        for name, track in self.targets.items():
+            upd = updates[name]
+            belief = track.filter.belief
+            models = build_action_models(belief.positions, belief.weights(), q, upd.estimate, q_star=None, taker=upd.taker,
+                                         people=passersby, static_occluders=[o for o in upd.scene.all if o.name != PERSON_OCCLUDER],
+                                         intrinsics=frame.intrinsics, config=cfg, spread=track.spread)
+            values[name] = target_value(models, track.context.belief, unseen_s=frame.t - track.sightings.last_seen_t,
+                                        priority=self.priority(name), failed=track.failed, config=cfg)
+        chosen = choose_target(values, served=self.served.name, served_since_s=frame.t - self._served_since, found=found,
+                               attention=self.attention, config=cfg)
+        if chosen != self.served.name:
+            self._serve(chosen, frame.t)
+            events.append(f"serving {chosen}")
 
     def _decide(self, frame: Frame, q: np.ndarray, features: Features, estimate: np.ndarray,
                 occluders: tuple[Occluder, ...], taker: np.ndarray, passersby: np.ndarray) -> Action | None:

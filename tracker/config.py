@@ -562,9 +562,28 @@ class TargetsConfig(_Section):
     """Every target by name, the first served first. A detection that names a target goes to it; one
     that names none is placed by position (:mod:`tracker.association`). The default, one target
     called ``target``, is the paper's single-object tracker."""
+    priorities: tuple[float, ...] = field(default=(), metadata=bounds(0.0, lo_open=True))
+    """w_t: how much each target matters, in the order of ``names`` (empty: 1 each), in the choice
+    of the target to serve (:mod:`tracker.attention`)."""
+    attention: Literal["value", "turns"] = "value"
+    """How the target to serve is chosen: ``value``, the one of highest priority x time unseen x
+    discounted re-location chance; ``turns``, each in turn for ``dwell_s`` (the baseline)."""
+    min_dwell_s: float = field(default=5.0, metadata=bounds(0.0))
+    """``value``: after a switch, the served target is kept at least this long unless it is found,
+    or declared Irrecoverable (against switching at every replanning point)."""
+    dwell_s: float = field(default=10.0, metadata=bounds(0.0, lo_open=True))
+    """``turns``: each target is served this long, then the next (skipping Irrecoverable ones)."""
 
     def _check(self, key: str) -> None:
         check_target_names(self.names, f"{key}.names")
+        if self.priorities and len(self.priorities) != len(self.names):
+            raise ConfigError(f"{key}.priorities: one per target name ({len(self.names)}), got {len(self.priorities)}")
+
+    def priority(self, name: str) -> float:
+        """w_t of target ``name`` (1 for a target not in ``names``, added while running)."""
+        if self.priorities and name in self.names:
+            return self.priorities[self.names.index(name)]
+        return 1.0
 
 
 @dataclass(frozen=True)
@@ -642,7 +661,7 @@ class TrackerConfig(_Section):
     def tracking(self, names: tuple[str, ...] | list[str]) -> "TrackerConfig":
         """This configuration tracking the targets ``names`` (a world's, a detector's), when there
         are several and it names none of its own (the default, one target); else itself."""
-        if len(names) < 2 or self.targets != TargetsConfig():
+        if len(names) < 2 or self.targets.names != TargetsConfig().names:
             return self
         return self.replace(targets__names=list(names))
 

@@ -216,10 +216,13 @@ class MethodSpec:
         make_policy: the policy from the configuration and the planner's random stream.
         context: ``"estimated"``, the agent's own context estimator (eq. 22-23); ``"oracle"``, the
             true context read from the simulator's ground truth (evaluation only).
+        attention: how the target to serve is chosen among several (:mod:`tracker.attention`);
+            None: the configuration's ``targets.attention``.
     """
 
     make_policy: Callable[[TrackerConfig, np.random.Generator], DecisionPolicy]
     context: Literal["estimated", "oracle"] = "estimated"
+    attention: Literal["value", "turns"] | None = None
 
 
 POLICIES: dict[str, MethodSpec] = {
@@ -229,6 +232,7 @@ POLICIES: dict[str, MethodSpec] = {
     "table": MethodSpec(lambda config, rng: TablePolicy()),
     "passive": MethodSpec(lambda config, rng: PassivePolicy()),
     "oracle-context": MethodSpec(lambda config, rng: PomdpPolicy(config, rng, solver="despot"), context="oracle"),
+    "despot-turns": MethodSpec(lambda config, rng: PomdpPolicy(config, rng, solver="despot"), attention="turns"),
 }
 """Every decision method by name."""
 

@@ -43,7 +43,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_left
 from dataclasses import dataclass, field
-from typing import Protocol, Sequence
+from typing import Mapping, Protocol, Sequence
 
 import numpy as np
 
@@ -52,7 +52,7 @@ from .types import Action, Context
 __all__ = [
     "RELOCATION_CYCLES", "RELOCATION_DISTANCE_M", "MIN_LOSS_S", "FAILURE_AFTER_S",
     "GroundTruth", "SnapshotFields", "CycleRecord", "LossEvent", "Metrics", "TrialScorer", "compute_metrics",
-    "ACTION_NAMES",
+    "overall_metrics", "ACTION_NAMES",
 ]
 
 ACTION_NAMES = {int(a): a.name.lower() for a in Action}
@@ -431,3 +431,34 @@ def compute_metrics(records: Sequence[CycleRecord], *, relocation_distance: floa
     for record in records:
         scorer.add(record)
     return scorer.metrics()
+
+
+_FIRST_OF = ("failure_time_s", "declared_failure_time_s")
+"""Criteria whose overall figure over several targets is the earliest: the first target lost for good."""
+_ALL_OF = ("success_ratio_per_trial",)
+"""Criteria that hold for a trial only when they hold for every target."""
+
+
+def overall_metrics(per_target: Mapping[str, Mapping[str, float | None]]) -> dict:
+    """The overall criteria of a trial with several targets, from each target's :meth:`Metrics.as_dict`.
+
+    FT (``failure_time_s``, and the declared one) is the time until the first target is lost for
+    good (None while none is); SR per trial holds when it holds for every target; the counts
+    (``num_*``) add up; the duration is the trial's; every other criterion (TR, SR per loss, ART and
+    their per-action forms) is the mean over the targets for which it is defined (None for none).
+    """
+    keys = list(dict.fromkeys(k for m in per_target.values() for k in m))
+    out: dict = {}
+    for key in keys:
+        values = [m[key] for m in per_target.values() if m.get(key) is not None]
+        if key in _FIRST_OF:
+            out[key] = min(values) if values else None
+        elif key in _ALL_OF:
+            out[key] = min(values) if values else None
+        elif key.startswith("num_"):
+            out[key] = sum(values)
+        elif key == "duration_s":
+            out[key] = max(values) if values else 0.0
+        else:
+            out[key] = float(np.mean(values)) if values else None
+    return out

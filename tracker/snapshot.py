@@ -9,10 +9,35 @@ import numpy as np
 
 from .types import Action, Command, Detection, Occluder, RobotConfiguration
 
-__all__ = ["Snapshot", "ActionStatus", "Override"]
+__all__ = ["Snapshot", "TargetSnapshot", "ActionStatus", "Override"]
 
 ActionStatus = Literal["idle", "running", "succeeded", "failed"]
 Override = Literal["auto", "track", "search", "active_move", "stop"]
+
+
+@dataclass(frozen=True)
+class TargetSnapshot:
+    """One target's part of a cycle (:attr:`Snapshot.targets`): a :class:`tracker.metrics.SnapshotFields`.
+
+    Attributes:
+        name: the target's name.
+        t: frame time (s).
+        estimate: (3,) weighted mean of its particles.
+        context_belief: (4,) its b(s).
+        theta: (4,) its features of eq. 31.
+        action: the running action while it is served, else None.
+        failed: declared Irrecoverable.
+        served: the target the robot serves.
+    """
+
+    name: str
+    t: float
+    estimate: np.ndarray
+    context_belief: np.ndarray
+    theta: np.ndarray
+    action: Action | None
+    failed: bool
+    served: bool
 
 
 @dataclass(frozen=True)
@@ -38,7 +63,7 @@ class Snapshot:
         occluders: occluders the tracker used (world map, estimated, injected by the operator).
         cycle_latency_s: wall time of this cycle.
         stopped: the safety layer holds the robot stopped (operator Stop or watchdog).
-        failed: the agent declared Irrecoverable (target lost for too long) and stopped.
+        failed: the agent declared every target Irrecoverable (lost for too long) and stopped.
         events: short human-readable notes from this cycle (replans, refusals, faults).
         taker: (1, 3) position of the person believed to carry the target (section 1), or (0, 3).
         relocation: (3, 2) the planner's action models at its last decision, rows indexed by
@@ -49,6 +74,8 @@ class Snapshot:
             for display only (``context.compare``; :class:`~tracker.context_learned.ShadowContext`),
             or None when there is no comparison.
         shadow_context_estimator: that estimator's name (``bayes`` or ``learned``), or None.
+        targets: every target's part, in the targets' order; the fields above are the served
+            target's (``failed`` aside: every target Irrecoverable).
     """
 
     t: float
@@ -75,3 +102,4 @@ class Snapshot:
     relocation: np.ndarray = field(default_factory=lambda: np.full((3, 2), np.nan))
     shadow_context_belief: np.ndarray | None = None
     shadow_context_estimator: str | None = None
+    targets: tuple[TargetSnapshot, ...] = ()

@@ -97,6 +97,7 @@ class TargetTrack:
         self.shadow_context: ShadowContext | None = make_shadow_context(cfg, signals=self.signals)
         self.filter: ParticleFilter | None = None
         self.failed = False
+        self.seen = False  # a confirmed sighting at the last frame
         self._t: float | None = None
         self._status: ActionStatus = "idle"
 
@@ -117,7 +118,7 @@ class TargetTrack:
 
     def update(self, frame: Frame, features: Features, *, pose: np.ndarray, dt: float, markers: tuple[Occluder, ...],
                people: tuple[Occluder, ...], action: Action | None, status: ActionStatus, policy: DecisionPolicy,
-               events: list[str]) -> TargetUpdate:
+               events: list[str], alone: bool = True) -> TargetUpdate:
         """The rest of the target's cycle on ``features`` of :meth:`sense`: sightings, context, particles.
 
         Args:
@@ -131,11 +132,12 @@ class TargetTrack:
             status: the running action's status before this frame.
             policy: the decision policy (its model's transition rows give eq. 3's mixture weights).
             events: notes for the operator are appended here.
+            alone: the only target tracked (its loss stops the robot; the notes need no name).
         """
         cfg = self.config
         self._t, self._status = frame.t, status
         last_seen_point = self.sightings.last_seen_point
-        confirmed = self.sightings.update(features, frame.t)
+        confirmed = self.seen = self.sightings.update(features, frame.t)
         taker = self.taker.update(features.people, frame.t, last_seen_point=last_seen_point, confirmed=confirmed)
         pf = self._filter_for(frame, features)
         with_depth = frame.depth is not None
@@ -185,7 +187,8 @@ class TargetTrack:
         # Failure mode: not re-located within the timeout -> Irrecoverable.
         if not self.failed and frame.t - self.sightings.last_seen_t > cfg.context.irrecoverable_timeout_s:
             self.failed = True
-            events.append(f"target not found for {cfg.context.irrecoverable_timeout_s:.0f} s: Irrecoverable, stopping")
+            who, then = ("target", ", stopping") if alone else (self.name, "")
+            events.append(f"{who} not found for {cfg.context.irrecoverable_timeout_s:.0f} s: Irrecoverable{then}")
         if self.failed:
             self.context.declare(Context.IRRECOVERABLE)
             if shadow is not None:

@@ -17,7 +17,7 @@ import numpy as np
 
 from tracker.agent import TrackerAgent
 from tracker.config import TrackerConfig
-from tracker.metrics import CycleRecord, TrialScorer
+from tracker.metrics import CycleRecord, TrialScorer, overall_metrics
 
 from ..sim import SimulatedHSR, load_scenario, load_world, track_world_targets
 from ._truth import true_context
@@ -50,6 +50,10 @@ def with_budget(config: TrackerConfig, budget: Budget) -> TrackerConfig:
     raise ValueError(f"evaluation budget must be 'trials' or 'wall', got {budget!r}")
 
 
+_PER_TARGET_COLUMNS = ("tracking_ratio", "success_ratio", "art_s", "failure_time_s")
+"""The criteria ``trials.csv`` gives per target (``<name>:<criterion>``) for a trial with several."""
+
+
 @dataclass
 class TrialResult:
     """One trial: its identity, its metrics and (optionally) its time series for plotting."""
@@ -62,6 +66,8 @@ class TrialResult:
     sim_s: float
     events: list[dict] = field(default_factory=list)
     timeline: dict | None = None
+    targets: dict[str, dict] | None = None
+    """With several targets, each one's metrics by name (``metrics`` holds the overall figures); else None."""
 
     @property
     def real_time_factor(self) -> float:
@@ -69,8 +75,10 @@ class TrialResult:
 
     def row(self) -> dict:
         """The flat row of ``trials.csv`` (identity, timing, metrics)."""
+        per_target = {f"{name}:{k}": m.get(k) for name, m in (self.targets or {}).items() for k in _PER_TARGET_COLUMNS}
         return {"scenario": self.scenario, "method": self.method, "seed": self.seed, "wall_s": round(self.wall_s, 3),
-                "sim_s": round(self.sim_s, 3), "real_time_factor": round(self.real_time_factor, 2), **self.metrics}
+                "sim_s": round(self.sim_s, 3), "real_time_factor": round(self.real_time_factor, 2), **self.metrics,
+                **per_target}
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -114,6 +122,8 @@ def run_trial(
                          context_truth=lambda: true_context(sim.ground_truth()))
     duration = duration_s if duration_s is not None else scen.duration_s
     scorer = TrialScorer()
+    # Several targets: each scored on its own, the trial's figures over them (tracker.metrics.overall_metrics).
+    scorers = {t.name: TrialScorer() for t in world.targets} if len(world.targets) > 1 else {}
     timeline: dict[str, list] = {"t": [], "distance": [], "true_distance": [], "belief": [], "action": [], "detected": []}
     wall0 = time.perf_counter()
     t0 = None
@@ -125,6 +135,9 @@ def run_trial(
         t0 = frame.t if t0 is None else t0
         record = CycleRecord.from_snapshot(snap, gt)
         scorer.add(record)
+        for part in snap.targets:
+            if part.name in scorers:
+                scorers[part.name].add(CycleRecord.from_snapshot(part, gt.of_target(part.name)))
         if keep_timeline:
             cam = np.array([frame.q.x, frame.q.y])
             timeline["t"].append(frame.t - t0)
@@ -133,17 +146,24 @@ def run_trial(
             timeline["belief"].append(snap.context_belief.tolist())
             timeline["action"].append(-1 if snap.action is None else int(snap.action))
             timeline["detected"].append(record.target_detected)
-        if scorer.failed or frame.t - t0 >= duration:
+        ended = all(s.failed for s in scorers.values()) if scorers else scorer.failed
+        if ended or frame.t - t0 >= duration:
             break
     wall = time.perf_counter() - wall0
     m = scorer.metrics()
+    if not scorers:
+        return TrialResult(scenario=scen.name, method=method, seed=seed, metrics=m.as_dict(), wall_s=wall,
+                           sim_s=m.duration_s, events=[asdict(e) for e in m.loss_events],
+                           timeline=timeline if keep_timeline else None)
+    per_target = {name: s.metrics() for name, s in scorers.items()}
     return TrialResult(
         scenario=scen.name,
         method=method,
         seed=seed,
-        metrics=m.as_dict(),
+        metrics=overall_metrics({name: pm.as_dict() for name, pm in per_target.items()}),
         wall_s=wall,
         sim_s=m.duration_s,
-        events=[asdict(e) for e in m.loss_events],
+        events=[{"target": name, **asdict(e)} for name, pm in per_target.items() for e in pm.loss_events],
         timeline=timeline if keep_timeline else None,
+        targets={name: pm.as_dict() for name, pm in per_target.items()},
     )

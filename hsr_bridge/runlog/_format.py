@@ -15,6 +15,7 @@ package, so that each file stands alone.
 from __future__ import annotations
 
 import base64
+import dataclasses
 import math
 import re
 from functools import lru_cache
@@ -186,7 +187,7 @@ SCHEMAS: dict[str, tuple[str, dict]] = {
 
 
 def to_json(x: Any) -> Any:
-    """Make ``x`` JSON-safe: arrays to lists, non-finite floats to None, tuples to lists."""
+    """Make ``x`` JSON-safe: arrays to lists, non-finite floats to None, tuples to lists, dataclasses to objects."""
     if x is None or isinstance(x, (bool, str)):
         return x
     if isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_)):
@@ -207,6 +208,8 @@ def to_json(x: Any) -> Any:
         return {str(k): to_json(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
         return [to_json(v) for v in x]
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return {f.name: to_json(getattr(x, f.name)) for f in dataclasses.fields(x)}
     return str(x)
 
 

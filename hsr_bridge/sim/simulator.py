@@ -110,6 +110,19 @@ class SimGroundTruth:
     target_visible_fraction: float = 0.0
     targets: tuple[TargetTruth, ...] = ()
 
+    def of_target(self, name: str) -> "SimGroundTruth":
+        """This truth with its ``target_*`` fields and ``carried_by`` those of the target ``name``.
+
+        Raises:
+            KeyError: the world has no target of that name.
+        """
+        for t in self.targets:
+            if t.name == name:
+                return replace(self, target_position=t.position, target_position_odom=t.position_odom,
+                               target_velocity=t.velocity, target_visible=t.visible, target_status=t.status,
+                               carried_by=t.carried_by, target_visible_fraction=t.visible_fraction)
+        raise KeyError(f"no target {name!r} in the ground truth (has {[t.name for t in self.targets]})")
+
 
 @dataclass(frozen=True)
 class SimParams:
