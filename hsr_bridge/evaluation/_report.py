@@ -186,7 +186,7 @@ def _exploratory_lines(results: list[TrialResult], scenarios: list[str], methods
              "experiment, not conclusions.", "",
              "| scenario | comparison | TR difference | FT restricted-mean difference (s) | pairs |", "|---|---|---|---|---|"]
     pairs = [("oracle-context", "despot"), ("despot", "pomcp")]
-    pairs += [("despot", m) for m in ("table", "greedy", "passive")]
+    pairs += [("despot", m) for m in ("table", "greedy", "passive", "despot-turns")]
     k = 100
     for scenario in scenarios:
         for a, b in pairs:
@@ -203,6 +203,28 @@ def _exploratory_lines(results: list[TrialResult], scenarios: list[str], methods
     lines.append("")
     lines.append("oracle-context - despot is what imperfect context estimation costs (positive: the oracle does better).")
     return lines + [""]
+
+
+def _multi_target_lines(results: list[TrialResult], scenarios: list[str], methods: list[str]) -> list[str]:
+    """Per-target TR and SR of the scenarios with several targets (their overall rows are above)."""
+    multi = [sc for sc in scenarios if any(r.targets for r in results if r.scenario == sc)]
+    if not multi:
+        return []
+    lines = ["## Several targets", "",
+             "Each target scored on its own (the same criteria); the scenario tables above give the trial's figures over "
+             "its targets (FT: the first target lost for good; TR, SR per loss and ART: the mean over the targets; see the "
+             "README). Cells: mean [95% bootstrap interval] (trials).", ""]
+    for scenario in multi:
+        cell = {m: [r for r in results if r.scenario == scenario and r.method == m and r.targets] for m in methods}
+        present = [m for m in methods if cell[m]]
+        names = list(dict.fromkeys(n for m in present for r in cell[m] for n in r.targets))
+        lines += [f"### {scenario}", "", "| target | criterion | " + " | ".join(present) + " |", "|---|---|" + "---|" * len(present)]
+        for name in names:
+            for key, label in (("tracking_ratio", "TR"), ("success_ratio", "SR per loss"), ("failure_time_s", "FT (s, failed trials)")):
+                cells = [_fmt(bootstrap_interval([r.targets.get(name, {}).get(key) for r in cell[m]])) for m in present]
+                lines.append(f"| {name} | {label} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
 
 
 def _paper_lines() -> list[str]:
@@ -264,6 +286,7 @@ def write_report(results: list[TrialResult], out: Path, *, command: str, preset_
         lines.append("")
     lines += _primary_lines(results)
     lines += _exploratory_lines(results, scenarios, methods)
+    lines += _multi_target_lines(results, scenarios, methods)
     for section in sections:
         lines += section
     lines += _paper_lines()
