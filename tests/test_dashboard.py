@@ -559,3 +559,51 @@ def test_demo_command_prints_the_url_and_exits(capsys):
     assert main(["--port", "0", "--exit-after", "0.5", "--method", "greedy"]) == 0
     out = capsys.readouterr().out
     assert "activetrack demo: dashboard at http://127.0.0.1:" in out
+
+
+def test_target_colours_are_far_from_the_particle_and_candidate_colour_maps():
+    from webui._scene import TARGET_COLORS
+
+    x = np.linspace(0.0, 1.0, 256)
+    for c in TARGET_COLORS:
+        c = np.array(c, float)
+        assert np.linalg.norm(weight_colors(x) - c, axis=1).min() > 60, c
+        assert np.linalg.norm(utility_colors(x) - c, axis=1).min() > 60, c
+
+
+def test_demo_with_two_targets_draws_each_in_its_colour_and_the_operator_pins_one():
+    from webui._scene import target_color
+    from webui.demo import build_demo
+
+    app = build_demo(scenario="two_targets", seed=1, port=0, start=False, realtime=False, method="greedy")
+    try:
+        for _ in range(5):
+            snap = app.runner.cycle()
+        truth = app.sim.ground_truth()
+        app.dashboard.render(snap, None, truth, force=True)
+        scene, names = app.dashboard.scene, set(app.server.scene._handle_from_node_name)
+        assert {"/truth/target_bottle", "/truth/target_mug"} <= names
+        for part in truth.targets:  # each target's mesh where its truth is
+            h, c0 = scene._truth_meshes[f"target/{part.name}"]
+            np.testing.assert_allclose(np.asarray(h.position) + c0, part.position_odom, atol=1e-9)
+        served = app.runner.agent.served.name
+        other = next(p for p in snap.targets if not p.served)
+        cloud, sphere, label = scene.target_nodes[other.name]
+        k = [p.name for p in snap.targets].index(other.name)
+        assert cloud.visible and sphere.visible and label.text == other.name
+        assert cloud.colors[0].tolist() == list(target_color(k))
+        np.testing.assert_array_equal(cloud.points, other.particles)
+        np.testing.assert_allclose(sphere.position, other.estimate)
+        assert not scene.target_nodes[served][0].visible and scene.estimate_label.text == f"{served} (served)"
+        rows = re.findall(r'data-target="(\w+)"', app.dashboard.panels.targets.content)
+        assert rows == ["bottle", "mug"] and "&#9664; served" in app.dashboard.panels.targets.content
+        serve = app.dashboard.controls.serve
+        assert serve.visible and tuple(serve.options) == ("Auto", "bottle", "mug")
+        serve.value = other.name  # the operator pins the other target
+        app.runner.cycle()
+        assert app.runner.agent.pinned == other.name and app.runner.agent.served.name == other.name
+        serve.value = "Auto"
+        app.runner.cycle()
+        assert app.runner.agent.pinned is None
+    finally:
+        app.close()

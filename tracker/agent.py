@@ -33,7 +33,7 @@ import numpy as np
 from .action_models import build_action_models
 from .association import frames_by_target
 from .attention import choose_target, target_value
-from .config import TrackerConfig, check_target_names
+from .config import ConfigError, TrackerConfig, check_target_names
 from .decision import DecisionInput, Method, method_spec
 from .executors import Executor, ExecutorInput, make_executor
 from .features import Features
@@ -43,7 +43,7 @@ from .people import PERSON_OCCLUDER, PersonTracks, person_occluders
 from .safety import SafetyLayer, is_limit_note
 from .snapshot import ActionStatus, Override, Snapshot, TargetSnapshot
 from .target import TargetTrack, TargetUpdate
-from .types import Action, Command, Context, Frame, Occluder, WorldMap
+from .types import Action, Command, Context, Frame, InvalidInputError, Occluder, WorldMap
 from .view_selection import ViewPlanner
 
 __all__ = ["TrackerAgent", "OperatorEvent", "Method"]
@@ -198,31 +198,34 @@ class TrackerAgent:
         """Track another target from the next cycle (its belief starts afresh).
 
         Raises:
-            ValueError: ``name`` is empty, not a string, or already tracked.
+            InvalidInputError: ``name`` is empty, not a string, or already tracked.
         """
-        check_target_names((*self.targets, name), "target")
+        try:
+            check_target_names((*self.targets, name), "target")
+        except ConfigError as err:
+            raise InvalidInputError(str(err)) from None
         self.operator.queue("add target", name, lambda: None if name in self.targets else self._add_target(name))
 
     def remove_target(self, name: str) -> None:
         """Stop tracking a target from the next cycle; the next one is served if it was.
 
         Raises:
-            ValueError: no target has that name, or it is the last one.
+            InvalidInputError: no target has that name, or it is the last one.
         """
         if name not in self.targets:
-            raise ValueError(f"target: no target named {name!r} (tracked: {', '.join(self.targets)})")
+            raise InvalidInputError(f"target: no target named {name!r} (tracked: {', '.join(self.targets)})")
         if len(self.targets) == 1:
-            raise ValueError(f"target: {name!r} is the only target; add another before removing it")
+            raise InvalidInputError(f"target: {name!r} is the only target; add another before removing it")
         self.operator.queue("remove target", name, lambda: self._remove_target(name))
 
     def pin_target(self, name: str | None) -> None:
         """Serve only ``name`` from the next cycle (None: let the agent choose again).
 
         Raises:
-            ValueError: no target has that name.
+            InvalidInputError: no target has that name.
         """
         if name is not None and name not in self.targets:
-            raise ValueError(f"target: no target named {name!r} (tracked: {', '.join(self.targets)})")
+            raise InvalidInputError(f"target: no target named {name!r} (tracked: {', '.join(self.targets)})")
         self.operator.queue("pin target", name or "", lambda: self._pin(name))
 
     def _pin(self, name: str | None) -> None:
@@ -234,12 +237,12 @@ class TrackerAgent:
         """Set w_t of a target (from the next cycle).
 
         Raises:
-            ValueError: no target has that name, or ``priority`` is not a finite number > 0.
+            InvalidInputError: no target has that name, or ``priority`` is not a finite number > 0.
         """
         if name not in self.targets:
-            raise ValueError(f"target: no target named {name!r} (tracked: {', '.join(self.targets)})")
+            raise InvalidInputError(f"target: no target named {name!r} (tracked: {', '.join(self.targets)})")
         if isinstance(priority, bool) or not (isinstance(priority, (int, float)) and math.isfinite(priority) and priority > 0):
-            raise ValueError(f"target priority: expected a finite number > 0, got {priority!r}")
+            raise InvalidInputError(f"target priority: expected a finite number > 0, got {priority!r}")
         self.operator.queue("target priority", f"{name} {float(priority):g}",
                             lambda: self._priorities.__setitem__(name, float(priority)))
 
@@ -294,12 +297,13 @@ class TrackerAgent:
         shadow = served.shadow_context
 
         # 4. decision, 5. executor -> command -> safety.
+        particles = pf.belief.positions.astype(np.float32)
         command = self._act(frame, q, now.features, now.estimate, now.scene.all, now.taker, passersby, now.completed, events)
 
         snap = Snapshot(
             t=frame.t,
             q=frame.q,
-            particles=pf.belief.positions.astype(np.float32),
+            particles=particles,
             weights=pf.belief.weights(),
             estimate=now.estimate,
             context_belief=served.context.belief.copy(),
@@ -324,8 +328,10 @@ class TrackerAgent:
             targets=tuple(TargetSnapshot(name=name, t=frame.t, estimate=updates[name].estimate,
                                          context_belief=track.context.belief.copy(), theta=updates[name].theta,
                                          action=self._action if track is served else None, failed=track.failed,
-                                         served=track is served)
-                          for name, track in self.targets.items()),
+                                         served=track is served, unseen_s=frame.t - track.sightings.last_seen_t,
+                                         particles=(particles if track is served
+                                                    else track.filter.belief.positions.astype(np.float32)))
+                          for name, track in self.targets.items()) if not alone else (),
         )
         self.last_snapshot = snap
         return snap

@@ -28,6 +28,8 @@ class TargetSnapshot:
         action: the running action while it is served, else None.
         failed: declared Irrecoverable.
         served: the target the robot serves.
+        particles: (N, 3) float32 particle positions in ``map``.
+        unseen_s: seconds since its last confirmed sighting.
     """
 
     name: str
@@ -38,6 +40,8 @@ class TargetSnapshot:
     action: Action | None
     failed: bool
     served: bool
+    particles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    unseen_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -74,8 +78,8 @@ class Snapshot:
             for display only (``context.compare``; :class:`~tracker.context_learned.ShadowContext`),
             or None when there is no comparison.
         shadow_context_estimator: that estimator's name (``bayes`` or ``learned``), or None.
-        targets: every target's part, in the targets' order; the fields above are the served
-            target's (``failed`` aside: every target Irrecoverable).
+        targets: with several targets, every target's part, in the targets' order (empty with one);
+            the fields above are the served target's (``failed`` aside: every target Irrecoverable).
     """
 
     t: float

@@ -44,6 +44,8 @@ OVERRIDE_CHOICES: dict[str, Override] = {
     "Auto": "auto", "Track": "track", "Search": "search", "ActiveMove": "active_move", "Stop": "stop",
 }
 _OVERRIDE_LABEL = {v: k for k, v in OVERRIDE_CHOICES.items()}
+SERVE_AUTO = "Auto"
+"""The Serve dropdown's choice that lets the agent choose the target to serve."""
 SCENARIO_WORLD = "(the scenario's world)"
 SPEEDS: dict[str, float] = {"1x": 1.0, "2x": 2.0, "5x": 5.0, "max": float("inf")}
 READ_ONLY = "read-only: enter the operator token"
@@ -149,6 +151,7 @@ class ControlsView:
         self._teleop_deadline = 0.0
         self._last_override: Override = "auto"
         self._override_echo: str | None = None
+        self._serve_echo: str | None = None
         self.pause = self.step_button = self.speed = self.reset_button = None
         self.world_select = self.scenario_select = self.load_button = self.show_truth = None
         self._stop_teleop_thread = threading.Event()
@@ -167,6 +170,10 @@ class ControlsView:
         self.override = gui.add_dropdown("Override", tuple(OVERRIDE_CHOICES), initial_value="Auto",
                                          hint="Auto lets the planner decide; anything else is marked OVERRIDE")
         self._guard_input(self.override, self._on_override)
+        # Several targets: Auto lets the agent choose the one to serve, a name pins it (hidden with one).
+        self.serve = gui.add_dropdown("Serve", (SERVE_AUTO,), initial_value=SERVE_AUTO, visible=False,
+                                      hint="Auto: the agent chooses the target to serve; a name pins that target")
+        self._guard_input(self.serve, self._on_serve)
 
     # --------------------------------------------------------------------- access control
     @property
@@ -414,6 +421,27 @@ class ControlsView:
                 self.override.value = label
             finally:
                 self._override_echo = None
+
+    # ------------------------------------------------------------------------- targets
+    def _on_serve(self, event: Any) -> None:
+        label = self.serve.value
+        if event.client is None and label == self._serve_echo:
+            return  # our own sync_targets, not an operator's choice
+        self._call(event.client, "serve", lambda a: a.pin_target(None if label == SERVE_AUTO else label))
+
+    def sync_targets(self, names: tuple[str, ...], pinned: str | None) -> None:
+        """Offer the agent's targets in the Serve dropdown (shown with several) and show its pin."""
+        options = (SERVE_AUTO, *names)
+        label = pinned if pinned in names else SERVE_AUTO
+        if tuple(self.serve.options) == options and self.serve.value == label:
+            return
+        self._serve_echo = label
+        try:
+            self.serve.options = options
+            self.serve.value = label
+            self.serve.visible = len(names) > 1
+        finally:
+            self._serve_echo = None
 
     # --------------------------------------------------------------------------- teleop
     def _head_command(self, d_pan: float, d_tilt: float) -> Command:

@@ -17,17 +17,17 @@ import math
 import threading
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
 from hsr_bridge.palette import CONTEXT_COLORS, CONTEXT_NAMES
-from tracker.snapshot import Snapshot
+from tracker.snapshot import Snapshot, TargetSnapshot
 from tracker.types import Action, Frame
 
-from ._scene import DETECTION_COLORS
+from ._scene import DETECTION_COLORS, target_color
 
-__all__ = ["PanelOptions", "PanelsView", "CONTEXT_NAMES", "ACTION_NAMES", "THETA_NAMES", "belief_html",
+__all__ = ["PanelOptions", "PanelsView", "CONTEXT_NAMES", "ACTION_NAMES", "THETA_NAMES", "belief_html", "targets_html",
            "compare_belief_html", "relocation_html", "relocation_text", "draw_camera_image", "metrics_markdown", "NO_IMAGE_TEXT"]
 
 ACTION_NAMES = {Action.TRACK: "Track", Action.SEARCH: "Search", Action.ACTIVE_MOVE: "ActiveMove"}
@@ -104,6 +104,28 @@ def belief_html(belief: np.ndarray, estimator: str | None = None, *, shadow: np.
     which = "" if estimator is None else f' <span class="ctx-estimator">({ESTIMATOR_LABELS.get(estimator, estimator)})</span>'
     return (f'<div class="context-belief" style="padding:0 {_PAD}"><b>Context belief b(s)</b>{which}' + "".join(rows)
             + "</div>")
+
+
+def targets_html(parts: Sequence[TargetSnapshot]) -> str:
+    """Several targets: one row each in its colour, the served one marked, with its most likely
+    context (a bar of its probability), the time since it was last seen, and whether it is lost for
+    good; empty with one target (the belief panel is its)."""
+    if len(parts) < 2:
+        return ""
+    rows = []
+    for k, part in enumerate(parts):
+        values, top = _belief_values(part.context_belief)
+        color = "#%02x%02x%02x" % target_color(k)
+        state = "lost for good" if part.failed else f"unseen {part.unseen_s:.0f} s" if part.unseen_s >= 1.0 else "in view"
+        served = " &#9664; served" if part.served else ""
+        style = "font-weight:700;background:#fff3bf;" if part.served else ""
+        context = (f'{_bar(values[top], top, 60)} <span class="ctx-p">{CONTEXT_NAMES[top]} {values[top]:.2f}</span>'
+                   if top >= 0 else "")
+        rows.append(f'<div class="target-row" data-target="{html.escape(part.name)}" style="{style}padding:1px 4px;">'
+                    f'<span style="display:inline-block;width:10px;height:10px;background:{color};margin-right:4px"></span>'
+                    f'<span style="display:inline-block;width:70px">{html.escape(part.name)}</span>{context}'
+                    f' <span class="target-state">{state}</span>{served}</div>')
+    return f'<div class="targets" style="padding:0 {_PAD}"><b>Targets</b>' + "".join(rows) + "</div>"
 
 
 def compare_belief_html(belief: np.ndarray, shadow: np.ndarray, *, estimator: str | None = None,
@@ -278,6 +300,7 @@ class PanelsView:
         self.action = gui.add_html(action_html_placeholder())
         self.belief = gui.add_html(belief_html(np.full(4, 0.25), estimator) + relocation_html(np.full((3, 2), np.nan)))
         self.theta = gui.add_html(theta_html(np.zeros(4)))
+        self.targets = gui.add_html("")
         with gui.add_folder("Camera", expand_by_default=True):
             self.image = gui.add_image(np.zeros((120, 160, 3), np.uint8), label=None, format="jpeg", jpeg_quality=80)
             self.image_note = gui.add_markdown("")
@@ -384,6 +407,9 @@ class PanelsView:
         self.belief.content = belief_html(snapshot.context_belief, self._estimator, shadow=snapshot.shadow_context_belief,
                                           shadow_estimator=snapshot.shadow_context_estimator) + relocation_html(snapshot.relocation)
         self.theta.content = theta_html(snapshot.theta)
+        text = targets_html(snapshot.targets)
+        if text != self.targets.content:
+            self.targets.content = text
         if force or now - self._last_image >= self._opt.image_period_s:
             self._last_image = now
             self.image.image = draw_camera_image(frame, min_width=self._opt.image_min_width)

@@ -11,9 +11,10 @@ by assigning to its handle each cycle, so a browser never re-downloads the scene
     /belief/particles          the particle cloud, float32, coloured by weight (eq. 7-12), yellow to dark red
     /belief/estimate           the weighted mean (magenta), labelled
     /belief/taker              the person believed to carry the target (Snapshot.taker), a purple disc, labelled
+    /belief/targets/<name>/... several targets: each one not served, particles and estimate in its colour, labelled
     /detections                the last frame's detection points (target green, person orange, object grey)
     /occluders/k               occluders the tracker used that are not operator markers (pooled)
-    /truth/target, /truth/person_k   ground truth (simulator only, toggleable); /truth/target_label
+    /truth/target, /truth/target_<n>, /truth/person_k   ground truth (simulator only, toggleable); /truth/target_label
 
 The robot, the estimate, the taker and the true target carry text labels in the view, and
 :func:`legend_html` is the legend of every kind of node, drawn from the same colours
@@ -35,7 +36,7 @@ from tracker.kinematics import camera_pose, camera_poses
 from tracker.snapshot import Snapshot
 from tracker.types import BoxOccluder, Frame, SphereOccluder, WorldMap
 
-__all__ = ["SceneOptions", "SceneView", "SCENE_COLORS", "WEIGHT_ANCHORS", "UTILITY_ANCHORS", "DETECTION_COLORS",
+__all__ = ["SceneOptions", "SceneView", "SCENE_COLORS", "TARGET_COLORS", "target_color", "WEIGHT_ANCHORS", "UTILITY_ANCHORS", "DETECTION_COLORS",
            "LEGEND_ITEMS", "colormap", "weight_colors", "utility_colors", "legend_html", "rotation_wxyz", "yaw_wxyz"]
 
 WEIGHT_ANCHORS = np.array([[250, 215, 60], [245, 140, 40], [210, 40, 30], [120, 0, 20]], dtype=np.float64)
@@ -62,6 +63,17 @@ SCENE_COLORS: dict[str, tuple[int, int, int]] = {
     "obstacle": (170, 160, 140),
 }
 """Colour of each kind of scene node (the legend shows the same ones)."""
+
+TARGET_COLORS: tuple[tuple[int, int, int], ...] = (
+    (220, 30, 200), (30, 160, 230), (150, 90, 230), (0, 190, 170), (40, 60, 160), (250, 120, 200))
+"""With several targets, each one's colour in the targets' order (cycled): its particles, its
+estimate and its line on the targets panel; none near the particles' weight map or the candidates'
+utility map. The first is the estimate's colour."""
+
+
+def target_color(index: int) -> tuple[int, int, int]:
+    """The colour of the ``index``-th target."""
+    return TARGET_COLORS[index % len(TARGET_COLORS)]
 
 LEGEND_ITEMS: tuple[tuple[str, str, str, bool], ...] = (
     ("robot", "robot", "base and head", False),
@@ -279,6 +291,7 @@ class SceneView:
                                             visible=False)
         self._occluder_boxes: list[Any] = []
         self._occluder_spheres: list[Any] = []
+        self.target_nodes: dict[str, tuple[Any, Any, Any]] = {}  # several targets: (particles, estimate, label) each
         self.truth_label = None
         if show_truth:
             # Around the target's mesh (or alone, without meshes): a green wireframe sphere and a label.
@@ -310,7 +323,7 @@ class SceneView:
                 name = str(name)
                 safe = "".join(c if c.isalnum() or c in "_-" else "_" for c in name) or f"mesh{i}"
                 center = np.asarray(mesh.bounds, dtype=np.float64).mean(axis=0)
-                is_truth = name == "target" or name.startswith("person/")
+                is_truth = name == "target" or name.startswith(("person/", "target/"))
                 node = f"/truth/{safe}" if is_truth else f"/world/{safe}"
                 # A plain coloured mesh (matte, flat shaded): lighter in the browser than a GLB.
                 h = s.add_mesh_simple(node, np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.uint32),
@@ -320,8 +333,8 @@ class SceneView:
                 self.world_nodes.append(h)
                 if name.startswith("movable/"):
                     self._movables.append((h, center))
-                elif name == "target":
-                    self._truth_meshes["target"] = (h, center)
+                elif name == "target" or name.startswith("target/"):
+                    self._truth_meshes[name] = (h, center)
                 elif name.startswith("person/"):
                     self._people_meshes.append((h, center))
         else:
@@ -367,6 +380,13 @@ class SceneView:
             if present:
                 h.position = pos - c0
             h.visible = present
+        for part in getattr(truth, "targets", ()):  # several targets: each mesh where its truth is
+            if f"target/{part.name}" in self._truth_meshes:
+                h, c0 = self._truth_meshes[f"target/{part.name}"]
+                shown = part.status != "hidden" and bool(np.all(np.isfinite(part.position_odom)))
+                if shown:
+                    h.position = np.asarray(part.position_odom, dtype=np.float64) - c0
+                h.visible = shown
         if self.truth_target is not None:
             if present:
                 self.truth_target.position = pos
@@ -459,8 +479,43 @@ class SceneView:
         else:
             self.detections.visible = False
 
+        self._update_targets(snapshot)
         self._update_occluders([o for o in snapshot.occluders if o.name not in operator_names])
         self._update_truth(truth)
+
+    def _update_targets(self, snapshot: Snapshot) -> None:
+        """Several targets: each one not served in its own colour (particles, estimate, name); the
+        served one is drawn by the nodes above, its estimate labelled with its name."""
+        parts = snapshot.targets
+        for name in [n for n in self.target_nodes if n not in {p.name for p in parts}]:
+            for h in self.target_nodes.pop(name):
+                h.remove()
+        served = next((p.name for p in parts if p.served), None)
+        self.estimate_label.text = "estimate" if served is None else f"{served} (served)"
+        o = self._opt
+        for k, part in enumerate(parts):
+            if part.name not in self.target_nodes:
+                safe = "".join(c if c.isalnum() or c in "_-" else "_" for c in part.name)
+                color = target_color(k)
+                cloud = self._scene.add_point_cloud(f"/belief/targets/{safe}/particles", points=np.zeros((1, 3), np.float32),
+                                                    colors=color, point_size=o.particle_size, precision="float32",
+                                                    point_shape="circle", visible=False)
+                sphere = self._scene.add_icosphere(f"/belief/targets/{safe}/estimate", radius=o.estimate_radius,
+                                                   color=color, visible=False)
+                label = self._scene.add_label(f"/belief/targets/{safe}/estimate/label", part.name,
+                                              position=(0.0, 0.0, o.label_height), anchor="bottom-center")
+                self.target_nodes[part.name] = (cloud, sphere, label)
+            cloud, sphere, label = self.target_nodes[part.name]
+            est = np.asarray(part.estimate, dtype=np.float64)
+            shown = not part.served and len(part.particles) > 0 and est.shape == (3,) and bool(np.all(np.isfinite(est)))
+            label.text = part.name + (" (lost)" if part.failed else "")
+            if shown:
+                pts = np.asarray(part.particles, dtype=np.float32).reshape(-1, 3)
+                self._set_cloud(cloud, pts, np.tile(np.asarray(target_color(k), np.uint8), (len(pts), 1)))
+                sphere.position = est
+            else:
+                cloud.visible = False
+            sphere.visible = shown
 
     def _set_cloud(self, handle: Any, points: np.ndarray, colors: np.ndarray) -> None:
         # Points and colours of a new length must arrive together: assign both before the flush.

@@ -326,6 +326,7 @@ class Dashboard:
             if self.controls is not None:
                 self.controls.sync_markers()
                 self.controls.sync_override(snapshot.override)
+                self.controls.sync_targets(tuple(p.name for p in snapshot.targets), getattr(self.controls.agent, "pinned", None))
                 self.controls.render_log()
                 names = frozenset(self.controls.markers)
             self.scene.update(snapshot, frame, truth, operator_names=names)

@@ -343,7 +343,8 @@ class World:
 
     def meshes(self, state: SceneState | None = None) -> list[tuple[str, object, tuple[int, int, int]]]:
         """(name, trimesh.Trimesh, rgb) per instance, built from :meth:`primitives` (same source
-        as the ray caster). Names: ``floor``, ``static/<n>``, ``movable/<n>``, the target's name, ``person/<n>``,
+        as the ray caster). Names: ``floor``, ``static/<n>``, ``movable/<n>``, ``target`` (or ``target/<n>``
+        for each of several), ``person/<n>``,
         ``lookalike/<n>``.
         """
         import trimesh
@@ -357,8 +358,8 @@ class World:
             by_id.setdefault(iid, []).append(primitive_mesh(prim))
         for iid, meshes in by_id.items():
             inst = self.instances[iid]
-            prefix = {"static": "static/", "movable": "movable/", "person": "person/", "target": "",
-                      "lookalike": "lookalike/"}[inst.kind]
+            prefix = {"static": "static/", "movable": "movable/", "person": "person/",
+                      "target": "target/" if inst.target is not None else "", "lookalike": "lookalike/"}[inst.kind]
             mesh = meshes[0] if len(meshes) == 1 else trimesh.util.concatenate(meshes)
             out.append((f"{prefix}{inst.name}", mesh, inst.color))
         return out
