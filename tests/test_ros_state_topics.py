@@ -374,3 +374,51 @@ def test_run_ros_publishes_the_agents_state_that_a_second_process_reads(ros, tmp
         assert min(np.abs(data - c.context_belief).max() for c in cycles) <= 1e-6
     logged_actions = {"none" if c.action is None else Action(c.action).name.lower() for c in cycles}
     assert {a.data for _, a in got["action"]} <= logged_actions
+
+
+def test_with_several_targets_each_one_has_its_estimate_and_belief_topics_and_the_served_one_is_named(ros):
+    from std_msgs.msg import Float32MultiArray, String
+
+    from hsr_bridge.ros.state_topics import target_topic
+    from tracker.snapshot import TargetSnapshot
+
+    assert target_topic("cell phone") == "cell_phone" and target_topic("7up") == "t7up"
+    ns = f"/mt_{os.getpid()}"
+    params = params_from_dict({"state_topics": {"namespace": ns, "rate_hz": 50.0}})
+    node = rclpy.create_node(f"mt_pub_{os.getpid()}")
+    listener = rclpy.create_node(f"mt_sub_{os.getpid()}")
+    ex = SingleThreadedExecutor()
+    rng = np.random.default_rng(7)
+    base = _snapshot(rng)
+    parts = []
+    for k, (name, center) in enumerate((("bottle", [1.7, 0.0, 0.85]), ("cell phone", [1.6, -0.5, 0.78]))):
+        pts = rng.normal(center, 0.05, size=(200, 3)).astype(np.float32)
+        w = np.full(200, 1 / 200)
+        parts.append(TargetSnapshot(name=name, t=base.t, estimate=w @ pts.astype(np.float64), context_belief=np.eye(4)[k + 1],
+                                    theta=np.zeros(4), action=None, failed=False, served=k == 1, particles=pts, weights=w))
+    snap = dataclasses.replace(base, targets=tuple(parts))
+    got: dict[str, list] = {"served": [], "bottle": [], "cell_phone": [], "belief": []}
+    listener.create_subscription(String, f"{ns}/served", lambda m: got["served"].append(m), 10)
+    for token in ("bottle", "cell_phone"):
+        listener.create_subscription(STATE_TOPICS["estimate"], f"{ns}/targets/{token}/estimate",
+                                     lambda m, t=token: got[t].append(m), 10)
+    listener.create_subscription(Float32MultiArray, f"{ns}/targets/bottle/context_belief", lambda m: got["belief"].append(m), 10)
+    try:
+        pub = StatePublisher(NS(node=node, params=params, time_origin=0.0), CONFIG, WORLD)
+        ex.add_node(listener)
+        ex.add_node(node)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and not all(got.values()):
+            pub.offer(snap, None)  # the per-target publishers appear with the first cycle: offer until heard
+            _spin(ex, lambda: all(got.values()), 0.2)
+        assert got["served"][-1].data == "cell phone"
+        for token, part in (("bottle", parts[0]), ("cell_phone", parts[1])):
+            p = got[token][-1].pose.pose.position
+            np.testing.assert_allclose([p.x, p.y, p.z], part.estimate)
+            cov = np.asarray(got[token][-1].pose.covariance).reshape(6, 6)[:3, :3]
+            np.testing.assert_allclose(cov, particle_covariance(part.particles, part.weights, part.estimate), rtol=1e-9)
+        np.testing.assert_allclose(got["belief"][-1].data, [0.0, 1.0, 0.0, 0.0])
+    finally:
+        ex.shutdown()
+        listener.destroy_node()
+        node.destroy_node()

@@ -309,6 +309,48 @@ def test_metrics_from_the_log_equal_the_live_metrics_of_a_simulated_run(tmp_path
     assert metrics_of_run(run) == compute_metrics(live)
 
 
+def test_a_run_of_several_targets_is_scored_per_target_from_its_log_as_it_was_live(tmp_path, capsys):
+    """two_targets for 10 s, logged; each target's criteria recomputed from the file alone equal the ones
+    scored live from its part of each snapshot and its own truth, and ``activetrack metrics`` prints them."""
+    from hsr_bridge.runlog import make_listener, metrics_of_run
+    from hsr_bridge.sim import SimulatedHSR, track_world_targets
+    from tracker.agent import TrackerAgent
+    from tracker.metrics import CycleRecord, compute_metrics, overall_metrics
+    from tracker.runner import AgentRunner
+
+    sim = SimulatedHSR(None, "two_targets", TrackerConfig(), seed=3)
+    cfg = track_world_targets(TrackerConfig().replace(particles__num_particles=400, particles__ess_threshold=200.0,
+                                                      planner__max_trials=20, view_selection__num_candidates=64), sim.world)
+    agent = TrackerAgent(cfg, world=sim.world.world_map(), seed=3)
+    runner = AgentRunner(sim, agent)
+    live: dict[str, list[CycleRecord]] = {"bottle": [], "mug": []}
+
+    def record(snap, frame):
+        gt = sim.ground_truth()
+        for part in snap.targets:
+            live[part.name].append(CycleRecord.from_snapshot(part, gt.of_target(part.name)))
+
+    path = tmp_path / "two.mcap"
+    with RunLogWriter(path, config=cfg) as w:
+        runner.add_listener(make_listener(w, agent=agent, ground_truth=sim.ground_truth))
+        runner.add_listener(record)
+        runner.run(until_t=10.0)
+    run = read_run(path)
+    assert [p.name for p in run.snapshots[0].targets] == ["bottle", "mug"]
+    per_target = {}
+    for name, records in live.items():
+        assert len(records) >= 95 and records_for_metrics(run, target=name) == records
+        per_target[name] = metrics_of_run(run, target=name)
+        assert per_target[name] == compute_metrics(records)
+    assert per_target["bottle"].tracking_ratio != per_target["mug"].tracking_ratio  # two targets, two scores
+    assert cli.main(["metrics", "--json", str(path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["targets"]["mug"]["tracking_ratio"] == pytest.approx(per_target["mug"].tracking_ratio)
+    overall = overall_metrics({n: m.as_dict() for n, m in per_target.items()})
+    assert out["tracking_ratio"] == pytest.approx(overall["tracking_ratio"])
+    assert overall["tracking_ratio"] == pytest.approx((per_target["bottle"].tracking_ratio + per_target["mug"].tracking_ratio) / 2)
+
+
 # ------------------------------------------------------------------------ the first (all-JSON) format
 OLD_LOG = REPO / "tests" / "data" / "runlog_v1_json.mcap"
 

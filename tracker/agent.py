@@ -330,7 +330,8 @@ class TrackerAgent:
                                          action=self._action if track is served else None, failed=track.failed,
                                          served=track is served, unseen_s=frame.t - track.sightings.last_seen_t,
                                          particles=(particles if track is served
-                                                    else track.filter.belief.positions.astype(np.float32)))
+                                                    else track.filter.belief.positions.astype(np.float32)),
+                                         weights=track.filter.belief.weights())
                           for name, track in self.targets.items()) if not alone else (),
         )
         self.last_snapshot = snap

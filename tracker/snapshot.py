@@ -29,6 +29,7 @@ class TargetSnapshot:
         failed: declared Irrecoverable.
         served: the target the robot serves.
         particles: (N, 3) float32 particle positions in ``map``.
+        weights: (N,) their normalised weights.
         unseen_s: seconds since its last confirmed sighting.
     """
 
@@ -41,6 +42,7 @@ class TargetSnapshot:
     failed: bool
     served: bool
     particles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    weights: np.ndarray = field(default_factory=lambda: np.zeros(0))
     unseen_s: float = 0.0
 
 

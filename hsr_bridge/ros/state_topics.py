@@ -28,6 +28,16 @@ topic                      type                                       content
                                                                       before the first decision
 =========================  =========================================  ============================================
 
+With several targets the topics above are the served target's, and besides them (created when a
+target first appears; :data:`TARGET_TOPICS`):
+
+==================================  =======================================  ===============================
+``<ns>/served``                     std_msgs/String                          the name of the target served
+``<ns>/targets/<name>/estimate``    geometry_msgs/PoseWithCovarianceStamped  that target's, as ``estimate``
+                                                                             (``<name>``: :func:`target_topic`)
+``<ns>/targets/<name>/context_belief``  std_msgs/Float32MultiArray           that target's b(s)
+==================================  =======================================  ===============================
+
 Every stamped message is in ``state_topics.frame_id`` (default ``frames.odom``: the frame the tracker
 works in) at the ROS time of the cycle's frame (:attr:`RosRobot.time_origin` + ``Snapshot.t``). No TF
 is published. The agent's thread only hands its snapshot over (:meth:`StatePublisher.offer`); a timer
@@ -49,16 +59,18 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from tracker.config import SensorConfig, TrackerConfig
 from tracker.kinematics import camera_poses
-from tracker.snapshot import Snapshot
+from tracker.snapshot import Snapshot, TargetSnapshot
 from tracker.types import BoxOccluder, Context, Frame, Occluder, WorldMap
 
 from .decoding import seconds_to_stamp
 
 __all__ = [
     "STATE_TOPICS",
+    "TARGET_TOPICS",
     "CONTEXT_LABEL",
     "PARTICLE_DTYPE",
     "state_topic_names",
+    "target_topic",
     "particle_covariance",
     "estimate_msg",
     "particles_msg",
@@ -77,6 +89,9 @@ STATE_TOPICS: dict[str, Any] = {
     "action": String,
 }
 """Topic name under the namespace -> message type."""
+
+TARGET_TOPICS: dict[str, Any] = {"estimate": PoseWithCovarianceStamped, "context_belief": Float32MultiArray}
+"""With several targets, each one's topics under ``<ns>/targets/<name>/``."""
 
 CONTEXT_LABEL = ",".join(c.name.lower() for c in Context)
 """Label of the context belief's one dimension: the contexts in belief order."""
@@ -97,6 +112,13 @@ _CANDIDATE_LOW = np.array([0.45, 0.2, 0.6, 1.0])
 _CANDIDATE_HIGH = np.array([0.1, 0.85, 0.3, 1.0])
 
 
+def target_topic(name: str) -> str:
+    """A target's name as a ROS topic name token: characters other than letters, digits and ``_``
+    become ``_``, and a leading digit gets a ``t`` in front (``cell phone`` -> ``cell_phone``)."""
+    token = "".join(c if (c.isascii() and c.isalnum()) or c == "_" else "_" for c in name) or "_"
+    return f"t{token}" if token[0].isdigit() else token
+
+
 def state_topic_names(namespace: str) -> dict[str, str]:
     """Full topic names under ``namespace``, e.g. ``{"estimate": "/activetrack/estimate", ...}``."""
     return {key: f"{namespace}/{key}" for key in STATE_TOPICS}
@@ -109,8 +131,9 @@ def particle_covariance(particles: np.ndarray, weights: np.ndarray, mean: np.nda
     return (d * w[:, None]).T @ d
 
 
-def estimate_msg(snapshot: Snapshot, header: Header) -> PoseWithCovarianceStamped:
-    """The estimate with the particles' covariance (see the module docstring)."""
+def estimate_msg(snapshot: Snapshot | TargetSnapshot, header: Header) -> PoseWithCovarianceStamped:
+    """The estimate with the particles' covariance (see the module docstring), of the served target
+    or of one of several."""
     msg = PoseWithCovarianceStamped(header=header)
     p = msg.pose.pose.position
     p.x, p.y, p.z = (float(v) for v in snapshot.estimate)
@@ -133,7 +156,7 @@ def particles_msg(snapshot: Snapshot, header: Header) -> PointCloud2:
                        data=cloud.tobytes(), is_dense=bool(np.isfinite(xyz).all()))
 
 
-def belief_msg(snapshot: Snapshot) -> Float32MultiArray:
+def belief_msg(snapshot: Snapshot | TargetSnapshot) -> Float32MultiArray:
     """b(s) with a one-dimension layout labelled :data:`CONTEXT_LABEL`."""
     msg = Float32MultiArray(data=np.asarray(snapshot.context_belief, dtype=np.float32))
     msg.layout.dim = [MultiArrayDimension(label=CONTEXT_LABEL, size=len(Context), stride=len(Context))]
@@ -264,8 +287,10 @@ class StatePublisher:
         self._fov_depth = p.fov_depth_m
         self.topics = state_topic_names(p.namespace)
         self.frame_id = p.frame_id or robot.params.frames.odom
-        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        self._pubs = {key: robot.node.create_publisher(STATE_TOPICS[key], topic, qos) for key, topic in self.topics.items()}
+        self._namespace = p.namespace
+        self._qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        self._pubs = {key: robot.node.create_publisher(STATE_TOPICS[key], topic, self._qos) for key, topic in self.topics.items()}
+        self._target_pubs: dict[str, Any] = {}  # several targets: "served" and "targets/<name>/<key>"
         self._lock = threading.Lock()
         self._latest: tuple[Snapshot, frozenset[str]] | None = None
         self.published = 0
@@ -296,5 +321,17 @@ class StatePublisher:
         }
         for key, msg in msgs.items():
             self._pubs[key].publish(msg)
+        if snapshot.targets:
+            served = next((p.name for p in snapshot.targets if p.served), "")
+            self._target_pub("served", String).publish(String(data=served))
+            for part in snapshot.targets:
+                token = target_topic(part.name)
+                self._target_pub(f"targets/{token}/estimate", TARGET_TOPICS["estimate"]).publish(estimate_msg(part, header))
+                self._target_pub(f"targets/{token}/context_belief", TARGET_TOPICS["context_belief"]).publish(belief_msg(part))
         self.published += 1
         return True
+
+    def _target_pub(self, key: str, msg_type: Any) -> Any:
+        if key not in self._target_pubs:
+            self._target_pubs[key] = self._robot.node.create_publisher(msg_type, f"{self._namespace}/{key}", self._qos)
+        return self._target_pubs[key]

@@ -86,6 +86,7 @@ from ._reader import SnapshotRecord as SnapshotRecord
 from ._reader import metrics_of_run as metrics_of_run
 from ._reader import read_run as read_run
 from ._reader import records_for_metrics as records_for_metrics
+from ._reader import target_names as target_names
 from ._writer import RunLogError as RunLogError
 from ._writer import RunLogOptions as RunLogOptions
 from ._writer import RunLogWriter as RunLogWriter

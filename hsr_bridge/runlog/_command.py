@@ -8,9 +8,10 @@ from pathlib import Path
 from typing import Sequence
 
 from tracker._cli import CommandParser
+from tracker.metrics import Metrics, overall_metrics
 
 from ._format import to_json
-from ._reader import metrics_of_run, read_run
+from ._reader import metrics_of_run, read_run, target_names
 
 __all__ = ["main"]
 
@@ -50,18 +51,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     if run.truncated:
         print(f"activetrack metrics: warning: {args.run} is truncated (its writer did not finish: {run.error}); "
               f"these are the metrics of the {len(run.snapshots)} cycles before the tear", file=sys.stderr)
-    m = metrics_of_run(run, relocation_distance=args.relocation_distance, min_loss_s=args.min_loss_s)
+    options = dict(relocation_distance=args.relocation_distance, min_loss_s=args.min_loss_s)
+    m = metrics_of_run(run, **options)
+    # Several targets: each one's criteria, and the run's over them (tracker.metrics.overall_metrics).
+    per_target = {name: metrics_of_run(run, target=name, **options) for name in target_names(run)}
     if args.json:
-        out = {**to_json(m.as_dict()), "cycles": len(run.snapshots), "truncated": run.truncated,
-               "parts": [str(p) for p in run.parts]}
+        figures = overall_metrics({n: pm.as_dict() for n, pm in per_target.items()}) if per_target else m.as_dict()
+        out = {**to_json(figures), "cycles": len(run.snapshots), "truncated": run.truncated,
+               "parts": [str(p) for p in run.parts],
+               **({"targets": {n: to_json(pm.as_dict()) for n, pm in per_target.items()}} if per_target else {})}
         print(json.dumps(out, indent=2, sort_keys=True))
         return 0
-    relocated = sum(e.relocated for e in m.loss_events)
     for note in run.notes:
         print(f"activetrack metrics: note: {note}", file=sys.stderr)
     parts = f", {len(run.parts)} parts" if len(run.parts) > 1 else ""
     print(f"run: {args.run} ({len(run.snapshots)} cycles, {m.duration_s:.1f} s{parts}"
           f"{', truncated' if run.truncated else ''})")
+    if not per_target:
+        _print_criteria(m)
+        return 0
+    for name, pm in per_target.items():
+        print(f"target {name}:")
+        _print_criteria(pm)
+    overall = overall_metrics({n: pm.as_dict() for n, pm in per_target.items()})
+    print(f"over the {len(per_target)} targets: TR {_fmt(overall['tracking_ratio'])}, SR {_fmt(overall['success_ratio'])}, "
+          f"ART {_fmt(overall['art_s'], ' s', 2)}, FT (first lost for good) {_fmt(overall['failure_time_s'], ' s', 1)}")
+    return 0
+
+
+def _print_criteria(m: Metrics) -> None:
+    relocated = sum(e.relocated for e in m.loss_events)
     print(f"SR  success ratio     {_fmt(m.success_ratio)}  ({relocated}/{len(m.loss_events)} losses re-located)")
     for k, v in m.success_by_action.items():
         print(f"      {k:<12} {v:.3f}")
@@ -72,4 +91,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     for k, v in m.art_by_action.items():
         print(f"      {k:<12} {v:.2f} s")
     print(f"FT  failure time      {_fmt(m.failure_time_s, ' s', 1)}")
-    return 0

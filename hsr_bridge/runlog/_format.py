@@ -24,11 +24,13 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from tracker.types import BoxOccluder, CameraIntrinsics, Command, Detection, RobotConfiguration, SphereOccluder
+from tracker.snapshot import TargetSnapshot
+from tracker.types import Action, BoxOccluder, CameraIntrinsics, Command, Detection, RobotConfiguration, SphereOccluder
 
 __all__ = [
     "FORMAT", "TOPICS", "FRAMES", "SCHEMAS", "ROS_TYPES", "PREVIEW_ROS_TYPE",
     "to_json", "array_from_json", "matrix_from_json", "RELOCATION_SHAPE", "command_to_json", "command_from_json", "detection_to_json", "detection_from_json",
+    "target_to_json", "target_from_json",
     "occluder_to_json", "occluder_from_json",
     "ros2msg_definition", "log_time_ns", "stamp", "twist_msg", "odometry_msg", "joint_state_msg", "camera_info_msg",
     "estimate_msg", "point_cloud_msg", "point_cloud_from_msg", "rgb_msg", "rgb_from_msg", "preview_msg", "depth_msg",
@@ -256,6 +258,22 @@ def detection_to_json(d: Detection) -> dict:
     return to_json({"label": d.label, "bbox": list(d.bbox), "score": d.score,
                     "point": None if d.point is None else list(d.point),
                     **({} if d.target is None else {"target": d.target})})  # a target's name: only with several
+
+
+def target_to_json(part: TargetSnapshot) -> dict:
+    """One target's part of a cycle (:class:`~tracker.snapshot.TargetSnapshot`) as JSON, without its particles."""
+    return to_json({"name": part.name, "estimate": np.asarray(part.estimate, dtype=np.float64),
+                    "context_belief": np.asarray(part.context_belief, dtype=np.float64),
+                    "theta": np.asarray(part.theta, dtype=np.float64), "action": None if part.action is None else int(part.action),
+                    "failed": bool(part.failed), "served": bool(part.served), "unseen_s": float(part.unseen_s)})
+
+
+def target_from_json(d: Mapping, t: float) -> TargetSnapshot:
+    """The inverse of :func:`target_to_json` (no particles), at the cycle's time ``t``."""
+    return TargetSnapshot(name=str(d["name"]), t=t, estimate=array_from_json(d["estimate"], 3),
+                          context_belief=array_from_json(d["context_belief"], 4), theta=array_from_json(d["theta"], 4),
+                          action=None if d.get("action") is None else Action(int(d["action"])), failed=bool(d.get("failed")),
+                          served=bool(d.get("served")), unseen_s=float(d.get("unseen_s") or 0.0))
 
 
 def detection_from_json(d: Mapping) -> Detection:

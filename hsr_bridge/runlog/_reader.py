@@ -13,16 +13,17 @@ import numpy as np
 
 from tracker.config import TrackerConfig
 from tracker.metrics import MIN_LOSS_S, RELOCATION_DISTANCE_M, CycleRecord, Metrics, compute_metrics
+from tracker.snapshot import TargetSnapshot
 from tracker.types import Command, Detection
 
 from ._format import (
     RELOCATION_SHAPE, TOPICS, array_from_json, matrix_from_json, command_from_json, depth_from_msg, detection_from_json, legacy_image_from_json,
-    legacy_point_cloud_from_json, occluder_from_json, point_cloud_from_msg, rgb_from_msg,
+    legacy_point_cloud_from_json, occluder_from_json, point_cloud_from_msg, rgb_from_msg, target_from_json,
 )
 
 __all__ = [
     "RunRecord", "SnapshotRecord", "FrameRecord", "OperatorRecord", "GroundTruthRecord", "ParticleRecord", "ImageRecord",
-    "read_run", "records_for_metrics", "metrics_of_run",
+    "read_run", "records_for_metrics", "metrics_of_run", "target_names",
 ]
 
 
@@ -55,6 +56,8 @@ class SnapshotRecord:
     events: tuple[str, ...]
     relocation: np.ndarray = field(default_factory=lambda: np.full(RELOCATION_SHAPE, np.nan))
     """(3, 2) ``Snapshot.relocation``; all NaN in a log written before it was recorded."""
+    targets: tuple[TargetSnapshot, ...] = ()
+    """``Snapshot.targets`` without particles (several targets); empty with one."""
 
 
 @dataclass(frozen=True)
@@ -102,6 +105,17 @@ class GroundTruthRecord:
         if "target_position_odom" not in self.data:
             return self.target_position
         return array_from_json(self.data["target_position_odom"], 3)
+
+    def of_target(self, name: str) -> "GroundTruthRecord | None":
+        """This truth with the target fields of the target ``name`` (a simulated world of several:
+        ``data["targets"]``), or None when it has none of that name."""
+        for part in self.data.get("targets") or ():
+            if isinstance(part, Mapping) and part.get("name") == name:
+                pos = part.get("position")
+                return GroundTruthRecord(cycle=self.cycle, t=self.t, target_position=None if pos is None else array_from_json(pos, 3),
+                                         target_visible=None if part.get("visible") is None else bool(part["visible"]),
+                                         data={**self.data, "target_position_odom": part.get("position_odom", pos)})
+        return None
 
 
 @dataclass(frozen=True)
@@ -183,6 +197,7 @@ def _snapshot_from(d: Mapping) -> SnapshotRecord:
         stopped=bool(d.get("stopped", False)), failed=bool(d.get("failed", False)),
         events=tuple(str(e) for e in d.get("events", [])),
         relocation=matrix_from_json(d.get("relocation"), RELOCATION_SHAPE),
+        targets=tuple(target_from_json(x, float(d["t"])) for x in d.get("targets", []) if d.get("t") is not None),
     )
 
 
@@ -363,14 +378,31 @@ def _read_part(path: Path, wanted: set[str]) -> tuple[RunRecord, str | None]:
                     return run, f"undecodable {key} message: {err}"
 
 
-def records_for_metrics(run: RunRecord) -> list[CycleRecord]:
-    """One :class:`tracker.metrics.CycleRecord` per logged cycle, joined with that cycle's ground truth."""
+def records_for_metrics(run: RunRecord, *, target: str | None = None) -> list[CycleRecord]:
+    """One :class:`tracker.metrics.CycleRecord` per logged cycle, joined with that cycle's ground truth:
+    of the served target, or of the target ``target`` of several (cycles without it are left out)."""
     truth = {g.cycle: g for g in run.ground_truth}
-    return [CycleRecord.from_snapshot(s, truth.get(s.cycle)) for s in sorted(run.snapshots, key=lambda s: s.cycle)]
+    records = []
+    for s in sorted(run.snapshots, key=lambda s: s.cycle):
+        g = truth.get(s.cycle)
+        if target is None:
+            records.append(CycleRecord.from_snapshot(s, g))
+            continue
+        part = next((p for p in s.targets if p.name == target), None)
+        if part is not None:
+            records.append(CycleRecord.from_snapshot(part, None if g is None else g.of_target(target)))
+    return records
 
 
-def metrics_of_run(run: RunRecord, *, relocation_distance: float | None = None, min_loss_s: float | None = None) -> Metrics:
-    """SR/TR/ART/FT of a logged run, by the constants of :mod:`tracker.metrics` where not overridden."""
+def target_names(run: RunRecord) -> list[str]:
+    """The targets a run of several tracked, in their order of first appearance (empty with one)."""
+    return list(dict.fromkeys(p.name for s in run.snapshots for p in s.targets))
+
+
+def metrics_of_run(run: RunRecord, *, relocation_distance: float | None = None, min_loss_s: float | None = None,
+                   target: str | None = None) -> Metrics:
+    """SR/TR/ART/FT of a logged run (of the served target, or of the target ``target`` of several), by
+    the constants of :mod:`tracker.metrics` where not overridden."""
     distance = RELOCATION_DISTANCE_M if relocation_distance is None else relocation_distance
-    return compute_metrics(records_for_metrics(run), relocation_distance=distance,
+    return compute_metrics(records_for_metrics(run, target=target), relocation_distance=distance,
                            min_loss_s=MIN_LOSS_S if min_loss_s is None else min_loss_s)

@@ -36,7 +36,7 @@ from tracker.types import Frame
 from ._format import (
     FORMAT, PREVIEW_ROS_TYPE, RELOCATION_SHAPE, ROS_TYPES, SCHEMAS, TOPICS, camera_info_msg, command_to_json, depth_msg,
     detection_to_json, estimate_msg, joint_state_msg, log_time_ns, markers_msg, occluder_to_json, odometry_msg,
-    point_cloud_msg, preview_msg, rgb_msg, ros2msg_definition, to_json, twist_msg,
+    point_cloud_msg, preview_msg, rgb_msg, ros2msg_definition, target_to_json, to_json, twist_msg,
 )
 
 __all__ = ["RunLogError", "RunLogOptions", "RunLogWriter", "make_listener", "part_path", "run_parts"]
@@ -588,6 +588,7 @@ class RunLogWriter:
             "stopped": bool(snapshot.stopped), "failed": bool(snapshot.failed),
             "events": [str(e) for e in snapshot.events],
             "relocation": _relocation_json(snapshot),
+            **({"targets": [target_to_json(p) for p in snapshot.targets]} if snapshot.targets else {}),
         }, sequence=k)
         self._add("command", t, twist_msg(snapshot.command), sequence=k)
         self._add("odometry", t, odometry_msg(t, snapshot.q), sequence=k)
