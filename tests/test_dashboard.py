@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import viser  # noqa: E402
+from viser._gui_handles import GuiEvent  # noqa: E402
 
 from tracker.agent import TrackerAgent
 from tracker.config import TrackerConfig
@@ -605,5 +606,27 @@ def test_demo_with_two_targets_draws_each_in_its_colour_and_the_operator_pins_on
         serve.value = "Auto"
         app.runner.cycle()
         assert app.runner.agent.pinned is None
+        c = app.dashboard.controls  # the Targets folder: add, prioritise, remove; a bad name is refused, not raised
+        client = FakeClient()
+
+        def click(button):
+            for cb in list(button._impl.update_cb):
+                cb(GuiEvent(client, None, button))
+
+        c.target_name.value = "keys"
+        click(c.add_target_button)
+        app.runner.cycle()
+        c.target_priority.value = 3.0
+        click(c.priority_button)
+        app.runner.cycle()
+        assert list(app.runner.agent.targets) == ["bottle", "mug", "keys"] and app.runner.agent.priority("keys") == 3.0
+        click(c.add_target_button)  # keys again: refused in a notification
+        assert client.notifications and "add target refused" in client.notifications[-1][0]
+        c.target_name.value = "mug"
+        click(c.remove_target_button)
+        snap = app.runner.cycle()
+        app.dashboard.render(snap, None, app.sim.ground_truth(), force=True)
+        assert list(app.runner.agent.targets) == ["bottle", "keys"] and tuple(serve.options) == ("Auto", "bottle", "keys")
+        assert "mug" not in app.dashboard.scene.target_nodes
     finally:
         app.close()

@@ -1,8 +1,9 @@
-"""The dashboard's operator controls: Stop/Resume, action override, teleop, occlusion markers, simulation.
+"""The dashboard's operator controls: Stop/Resume, action override, teleop, occlusion markers, targets, simulation.
 
 Every control acts only through the agent's thread-safe operator methods (``add_occluder``,
 ``move_occluder``, ``remove_occluder``, ``set_override``, ``set_command_override``,
-``request_stop``, ``resume``, ``reset``), which validate at once and apply at the start of the
+``request_stop``, ``resume``, ``reset``; with several targets ``pin_target``, ``add_target``,
+``remove_target``, ``set_target_priority``), which validate at once and apply at the start of the
 next cycle; the agent logs each in ``agent.operator_log``. Controls that act on the run rather
 than the agent (pause, step, speed, world switch) go through a :class:`SimulationControl` and are
 logged in :attr:`ControlsView.operator_log`. A refused input becomes a notification in the
@@ -304,6 +305,22 @@ class ControlsView:
             self.delete_all_button.on_click(lambda e: self._permit(e.client, "delete marker") and [
                 self.delete_marker(n, client=e.client) for n in list(self.markers)])
         server.scene.on_click()(self._on_scene_click)
+
+        with gui.add_folder("Targets", expand_by_default=False):
+            # Several targets: track another (its detector must name it), stop tracking one, set a priority w_t.
+            self.target_name = gui.add_text("Target name", initial_value="")
+            self.target_priority = gui.add_number("Priority w", initial_value=1.0, min=0.05, max=100.0, step=0.05)
+            for h in (self.target_name, self.target_priority):
+                self._guard_input(h)
+            self.add_target_button = gui.add_button("Add target")
+            self.add_target_button.on_click(lambda e: self._call(e.client, "add target",
+                                                                 lambda a: a.add_target(self.target_name.value.strip())))
+            self.remove_target_button = gui.add_button("Remove target")
+            self.remove_target_button.on_click(lambda e: self._call(e.client, "remove target",
+                                                                    lambda a: a.remove_target(self.target_name.value.strip())))
+            self.priority_button = gui.add_button("Set priority")
+            self.priority_button.on_click(lambda e: self._call(e.client, "target priority", lambda a: a.set_target_priority(
+                self.target_name.value.strip(), float(self.target_priority.value))))
 
         if sim is not None:
             with gui.add_folder("Simulation"):
