@@ -269,3 +269,10 @@ def test_a_target_lost_for_good_does_not_stop_the_robot_while_another_is_tracked
     assert "mug not found for 4 s: Irrecoverable" in notes and not snap.failed
     assert agent.served.name == "bottle" and snap.action is not None  # the robot serves the bottle on
     assert [p.served for p in snap.targets] == [True, False] and [p.failed for p in snap.targets] == [False, True]
+
+
+def test_the_oracle_context_is_refused_for_several_targets():
+    world = load_world("lab_two_targets")
+    with pytest.raises(ValueError, match="reads one target's true context: it is not defined for several targets"):
+        TrackerAgent(track_world_targets(CFG, world), world=world.world_map(), seed=0, method="oracle-context",
+                     context_truth=lambda: Context.VISIBLE)

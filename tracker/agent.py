@@ -65,7 +65,7 @@ class TrackerAgent:
     :meth:`add_target` and :meth:`remove_target` change them while running.
 
     Raises:
-        ValueError: an unknown method, or an oracle method without ``context_truth``.
+        ValueError: an unknown method, an oracle method without ``context_truth`` or with several targets.
         ContextModelError: the learned context belief is chosen or compared (``context.estimator``,
             ``context.compare``) and torch or a usable model file is missing.
     """
@@ -86,6 +86,9 @@ class TrackerAgent:
         spec = method_spec(self.method)
         if spec.context == "oracle" and context_truth is None:
             raise ValueError(f"decision method {self.method!r} reads the true context: give context_truth (evaluation only)")
+        if spec.context == "oracle" and len(config.targets.names) > 1:
+            raise ValueError(f"decision method {self.method!r} reads one target's true context: it is not defined for "
+                             f"several targets ({', '.join(config.targets.names)})")
         self._context_truth = context_truth if spec.context == "oracle" else None
         self.attention = spec.attention or config.targets.attention  # how the served target is chosen among several
         self._rng = rng if rng is not None else np.random.default_rng(seed)
