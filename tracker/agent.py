@@ -32,7 +32,7 @@ import numpy as np
 
 from .action_models import build_action_models
 from .association import frames_by_target
-from .attention import choose_target, target_value
+from .attention import TargetValue, choose_target, target_value
 from .config import ConfigError, TrackerConfig, check_target_names
 from .decision import DecisionInput, Method, method_spec
 from .executors import Executor, ExecutorInput, make_executor
@@ -419,13 +419,17 @@ class TrackerAgent:
             return
         values = {}
         for name, track in self.targets.items():
+            unseen = frame.t - track.sightings.last_seen_t
+            if self.attention == "turns":  # the turns need no value: who is Irrecoverable is all they read
+                values[name] = TargetValue(unseen_s=unseen, relocation=0.0, priority=self.priority(name), failed=track.failed)
+                continue
             upd = updates[name]
             belief = track.filter.belief
             models = build_action_models(belief.positions, belief.weights(), q, upd.estimate, q_star=None, taker=upd.taker,
                                          people=passersby, static_occluders=[o for o in upd.scene.all if o.name != PERSON_OCCLUDER],
                                          intrinsics=frame.intrinsics, config=cfg, spread=track.spread)
-            values[name] = target_value(models, track.context.belief, unseen_s=frame.t - track.sightings.last_seen_t,
-                                        priority=self.priority(name), failed=track.failed, config=cfg)
+            values[name] = target_value(models, track.context.belief, unseen_s=unseen, priority=self.priority(name),
+                                        failed=track.failed, config=cfg)
         chosen = choose_target(values, served=self.served.name, served_since_s=frame.t - self._served_since, found=found,
                                attention=self.attention, config=cfg)
         if chosen != self.served.name:
