@@ -26,7 +26,7 @@ from typing import Any, Literal, Protocol, Sequence
 
 import numpy as np
 
-from tracker.config import TrackerConfig
+from tracker.config import ConfigError, TrackerConfig, check_target_names
 from tracker.types import CameraIntrinsics, Detection
 
 __all__ = [
@@ -210,9 +210,10 @@ def _labelled(targets: Sequence[tuple[str, Any]], single: Any, key: str) -> list
     """
     if not targets:
         return [(single, ("target", None))]
-    names = [name for name, _ in targets]
-    if any(not isinstance(n, str) or not n.strip() for n in names) or len(set(names)) != len(names):
-        raise DetectorConfigError(f"detector.{key}.targets: target names must be distinct non-empty names, got {names!r}")
+    try:
+        check_target_names(tuple(name for name, _ in targets), f"detector.{key}.targets")
+    except ConfigError as err:
+        raise DetectorConfigError(str(err)) from None
     return [(by, ("target", name)) for name, by in targets]
 
 
@@ -308,8 +309,8 @@ class OnnxDetector(_PointMixin):
         if not config.target_class and not config.targets:
             raise DetectorConfigError("detector.onnx.target_class: not set")
         self._labels: dict[int, Labelled] = {}
-        key = "targets" if config.targets else "target_class"
-        for cls_name, labelled, key in ([(c, labelled, key) for c, labelled in _labelled(config.targets, config.target_class, "onnx")]
+        target_key = "targets" if config.targets else "target_class"
+        for cls_name, labelled, key in ([(c, labelled, target_key) for c, labelled in _labelled(config.targets, config.target_class, "onnx")]
                                         + ([(config.person_class, ("person", None), "person_class")] if config.person_class else [])
                                         + [(c, ("object", None), "object_classes") for c in config.object_classes]):
             if cls_name not in names:

@@ -215,8 +215,7 @@ class TrackerAgent:
         Raises:
             InvalidInputError: no target has that name, or it is the last one.
         """
-        if name not in self.targets:
-            raise InvalidInputError(f"target: no target named {name!r} (tracked: {', '.join(self.targets)})")
+        self._require_target(name)
         if len(self.targets) == 1:
             raise InvalidInputError(f"target: {name!r} is the only target; add another before removing it")
         self.operator.queue("remove target", name, lambda: self._remove_target(name))
@@ -227,8 +226,8 @@ class TrackerAgent:
         Raises:
             InvalidInputError: no target has that name.
         """
-        if name is not None and name not in self.targets:
-            raise InvalidInputError(f"target: no target named {name!r} (tracked: {', '.join(self.targets)})")
+        if name is not None:
+            self._require_target(name)
         self.operator.queue("pin target", name or "", lambda: self._pin(name))
 
     def _pin(self, name: str | None) -> None:
@@ -242,12 +241,15 @@ class TrackerAgent:
         Raises:
             InvalidInputError: no target has that name, or ``priority`` is not a finite number > 0.
         """
-        if name not in self.targets:
-            raise InvalidInputError(f"target: no target named {name!r} (tracked: {', '.join(self.targets)})")
+        self._require_target(name)
         if isinstance(priority, bool) or not (isinstance(priority, (int, float)) and math.isfinite(priority) and priority > 0):
             raise InvalidInputError(f"target priority: expected a finite number > 0, got {priority!r}")
         self.operator.queue("target priority", f"{name} {float(priority):g}",
                             lambda: self._priorities.__setitem__(name, float(priority)))
+
+    def _require_target(self, name: str) -> None:
+        if name not in self.targets:
+            raise InvalidInputError(f"target: no target named {name!r} (tracked: {', '.join(self.targets)})")
 
     def reset(self) -> None:
         """Forget everything the tracker believes (operator markers stay)."""
@@ -300,14 +302,14 @@ class TrackerAgent:
         shadow = served.shadow_context
 
         # 4. decision, 5. executor -> command -> safety.
-        particles = pf.belief.positions.astype(np.float32)
+        particles, weights = pf.belief.positions.astype(np.float32), pf.belief.weights()
         command = self._act(frame, q, now.features, now.estimate, now.scene.all, now.taker, passersby, now.completed, events)
 
         snap = Snapshot(
             t=frame.t,
             q=frame.q,
             particles=particles,
-            weights=pf.belief.weights(),
+            weights=weights,
             estimate=now.estimate,
             context_belief=served.context.belief.copy(),
             theta=now.theta,
@@ -331,10 +333,10 @@ class TrackerAgent:
             targets=tuple(TargetSnapshot(name=name, t=frame.t, estimate=updates[name].estimate,
                                          context_belief=track.context.belief.copy(), theta=updates[name].theta,
                                          action=self._action if track is served else None, failed=track.failed,
-                                         served=track is served, unseen_s=frame.t - track.sightings.last_seen_t,
+                                         served=track is served, unseen_s=track.unseen_s(frame.t),
                                          particles=(particles if track is served
                                                     else track.filter.belief.positions.astype(np.float32)),
-                                         weights=track.filter.belief.weights())
+                                         weights=weights if track is served else track.filter.belief.weights())
                           for name, track in self.targets.items()) if not alone else (),
         )
         self.last_snapshot = snap
@@ -419,7 +421,7 @@ class TrackerAgent:
             return
         values = {}
         for name, track in self.targets.items():
-            unseen = frame.t - track.sightings.last_seen_t
+            unseen = track.unseen_s(frame.t)
             if self.attention == "turns":  # the turns need no value: who is Irrecoverable is all they read
                 values[name] = TargetValue(unseen_s=unseen, relocation=0.0, priority=self.priority(name), failed=track.failed)
                 continue

@@ -68,29 +68,20 @@ def frames_by_target(frame: Frame, beliefs: Mapping[str, ParticleBelief | None],
 def _nearest_neighbours(frame: Frame, unnamed: list[int], beliefs: Mapping[str, ParticleBelief | None], gate2: float,
                         detection_variance: float) -> dict[int, str]:
     """Unnamed detections -> targets, greedily from the closest pair within the gate (the module's rule)."""
-    pairs = []
-    for k in unnamed:
-        point = frame.detections[k].point
-        if point is None:
-            continue
-        for name, belief in beliefs.items():
-            if belief is not None:
-                m2 = belief.mahalanobis2(point, detection_variance)
-                if m2 <= gate2:
-                    pairs.append((m2, k, name))
+    placed = [k for k in unnamed if frame.detections[k].point is not None]
+    m2 = {(k, name): belief.mahalanobis2(frame.detections[k].point, detection_variance)
+          for k in placed for name, belief in beliefs.items() if belief is not None}
     owner: dict[int, str] = {}
-    for _, k, name in sorted(pairs):
+    for d2, k, name in sorted((d2, k, name) for (k, name), d2 in m2.items() if d2 <= gate2):
         if k not in owner and name not in owner.values():
             owner[k] = name
-    left = sorted((k for k in unnamed if k not in owner and frame.detections[k].point is not None),
-                  key=lambda k: -frame.detections[k].score)
+    left = sorted((k for k in placed if k not in owner), key=lambda k: -frame.detections[k].score)
     for k in left:
         free = [n for n in beliefs if n not in owner.values()]
         if not free:
             break
         new = [n for n in free if beliefs[n] is None]
-        owner[k] = new[0] if new else min(free, key=lambda n: beliefs[n].mahalanobis2(frame.detections[k].point,
-                                                                                      detection_variance))
+        owner[k] = new[0] if new else min(free, key=lambda n: m2[k, n])
     return owner
 
 

@@ -433,10 +433,9 @@ def compute_metrics(records: Sequence[CycleRecord], *, relocation_distance: floa
     return scorer.metrics()
 
 
-_FIRST_OF = ("failure_time_s", "declared_failure_time_s")
-"""Criteria whose overall figure over several targets is the earliest: the first target lost for good."""
-_ALL_OF = ("success_ratio_per_trial",)
-"""Criteria that hold for a trial only when they hold for every target."""
+_LEAST_OF = ("failure_time_s", "declared_failure_time_s", "success_ratio_per_trial")
+"""Criteria whose overall figure over several targets is the least: FT the first target lost for
+good, SR per trial 1 only when every target's losses were all re-located."""
 
 
 def overall_metrics(per_target: Mapping[str, Mapping[str, float | None]]) -> dict:
@@ -451,9 +450,7 @@ def overall_metrics(per_target: Mapping[str, Mapping[str, float | None]]) -> dic
     out: dict = {}
     for key in keys:
         values = [m[key] for m in per_target.values() if m.get(key) is not None]
-        if key in _FIRST_OF:
-            out[key] = min(values) if values else None
-        elif key in _ALL_OF:
+        if key in _LEAST_OF:
             out[key] = min(values) if values else None
         elif key.startswith("num_"):
             out[key] = sum(values)

@@ -112,6 +112,10 @@ class TargetTrack:
             spread = float(math.sqrt(max(float(w @ np.sum((xy - mean) ** 2, axis=1)), 0.0)))
         return ContextSignals(t=self._t, last_seen_t=self.sightings.last_seen_t, status=self._status, spread=spread)
 
+    def unseen_s(self, t: float) -> float:
+        """Seconds from the last confirmed sighting (or the first frame) to ``t``."""
+        return t - self.sightings.last_seen_t
+
     def sense(self, frame: Frame) -> Features:
         """Theta from the frame (eq. 28-31); a detection the belief rules out is dropped with a reason."""
         return self.gate.apply(self.extractor.extract(frame), None if self.filter is None else self.filter.belief)
@@ -185,7 +189,7 @@ class TargetTrack:
         estimate = pf.estimate()
 
         # Failure mode: not re-located within the timeout -> Irrecoverable.
-        if not self.failed and frame.t - self.sightings.last_seen_t > cfg.context.irrecoverable_timeout_s:
+        if not self.failed and self.unseen_s(frame.t) > cfg.context.irrecoverable_timeout_s:
             self.failed = True
             who, then = ("target", ", stopping") if alone else (self.name, "")
             events.append(f"{who} not found for {cfg.context.irrecoverable_timeout_s:.0f} s: Irrecoverable{then}")

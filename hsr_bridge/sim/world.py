@@ -283,10 +283,7 @@ class World:
         return self.target_id + len(self.targets)
 
     def target_index(self, name: str) -> int:
-        for i, t in enumerate(self.targets):
-            if t.name == name:
-                return i
-        raise KeyError(f"world {self.name!r} has no target {name!r} (has {[t.name for t in self.targets]})")
+        return self._index(self.targets, name, "target")
 
     @property
     def first_lookalike_id(self) -> int:
@@ -297,16 +294,17 @@ class World:
         return len(self.instances)
 
     def box_index(self, name: str) -> int:
-        for i, m in enumerate(self.movables):
-            if m.name == name:
-                return i
-        raise KeyError(f"world {self.name!r} has no movable box {name!r} (has {[m.name for m in self.movables]})")
+        return self._index(self.movables, name, "movable box")
 
     def person_index(self, name: str) -> int:
-        for i, p in enumerate(self.people):
-            if p.name == name:
+        return self._index(self.people, name, "person")
+
+    def _index(self, items: tuple, name: str, what: str) -> int:
+        """The position of the item called ``name``; KeyError naming the world's ``what`` names otherwise."""
+        for i, item in enumerate(items):
+            if item.name == name:
                 return i
-        raise KeyError(f"world {self.name!r} has no person {name!r} (has {[p.name for p in self.people]})")
+        raise KeyError(f"world {self.name!r} has no {what} {name!r} (has {[item.name for item in items]})")
 
     # -- state and primitives ------------------------------------------------------------------
     def initial_state(self) -> SceneState:
