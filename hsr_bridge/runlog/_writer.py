@@ -481,7 +481,8 @@ class RunLogWriter:
         return self.failed
 
     def _report(self, line: str) -> None:
-        """Outside the locks: the one error line, then the callbacks (a failing callback is logged)."""
+        """Under the I/O lock, outside the lock (so never in a cycle's way): the one error line, then the
+        callbacks (a failing callback is logged)."""
         log.error("%s", line)
         for fn in list(self._callbacks):
             try:
@@ -532,7 +533,9 @@ class RunLogWriter:
             except Exception as err:  # noqa: BLE001 - any failure here would kill the flush thread unseen
                 with self._lock:
                     line = self._fail(err, "finishing the file" if finish else "flush")
-        self._report(line)
+            # Still under the I/O lock: a flush from another thread that finds the log failed returns only
+            # once the failure has been reported (write_cycle never takes this lock).
+            self._report(line)
 
     # -- records
     def write_cycle(self, snapshot: Snapshot, frame: Frame | None,
