@@ -279,8 +279,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         pass
     finally:
         robot = session.robot
-        cycles = session.runner.cycles
         session.close()
+        cycles = session.runner.cycles  # read once the loop has stopped: the count of every cycle it ran
         drops = ", ".join(f"{k} {v}" for k, v in sorted(robot.drops.items())) or "none"
         print(f"activetrack run: {cycles} cycles, {robot.twists_sent} twists and {robot.head_goals_sent} head goals sent; "
               f"dropped messages: {drops}", flush=True)
