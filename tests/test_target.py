@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hsr_bridge.evaluation import with_budget
 from hsr_bridge.evaluation._truth import true_context
 from hsr_bridge.sim import SimulatedHSR, load_scenario, load_world, track_world_targets
 from tracker.agent import TrackerAgent
@@ -228,7 +229,7 @@ def _value(unseen_s, relocation=1.0, priority=1.0, failed=False):
 
 
 def test_the_served_target_is_the_one_of_highest_priority_times_time_unseen_times_relocation_chance():
-    choose = lambda values, **kw: choose_target(values, **{"served": "cup", "served_since_s": 60.0, "found": (),  # noqa: E731
+    choose = lambda values, **kw: choose_target(values, **{"served": "cup", "served_since_s": 60.0,  # noqa: E731
                                                            "attention": "value", "config": CFG, **kw})
     # v = w u p: keys 1 x 10 x 0.5 = 5 beats pen 1 x 20 x 0.2 = 4; the cup in view has 0
     values = {"cup": _value(0.0), "keys": _value(10.0, 0.5), "pen": _value(20.0, 0.2)}
@@ -237,17 +238,41 @@ def test_the_served_target_is_the_one_of_highest_priority_times_time_unseen_time
     assert choose({**values, "pen": _value(20.0, 0.2, priority=2.0)}) == "pen"  # w = 2: 8 > 5
     assert choose({**values, "keys": _value(10.0, 0.5, failed=True)}) == "pen"  # Irrecoverable: skipped
     assert choose({"cup": _value(0.0), "keys": _value(0.0)}) == "cup"  # all in view: keep the served
-    # within min_dwell_s of a switch the served target is kept, unless it was just found
+    # within min_dwell_s of a switch (or of the served target's finding) the served target is kept
     assert choose(values, served_since_s=CFG.targets.min_dwell_s / 2) == "cup"
-    assert choose(values, served_since_s=CFG.targets.min_dwell_s / 2, found=("cup",)) == "keys"
+    assert choose(values, served_since_s=CFG.targets.min_dwell_s) == "keys"
     # a failed served target is left at once; with every target failed the served one stays
     assert choose({**values, "cup": _value(0.0, failed=True)}, served_since_s=0.0) == "keys"
     assert choose({n: _value(5.0, failed=True) for n in values}) == "cup"
 
 
+def test_a_served_target_just_found_is_watched_for_the_minimum_dwell_before_the_robot_turns_away():
+    # two_targets, seed 0: the served bottle is found within the first second while the mug is
+    # out of sight. Its value drops to 0 the moment it is found, so a rule that re-chooses then
+    # turns to the mug in that very cycle and gives the sighting up; the dwell restarts instead.
+    scenario = load_scenario("two_targets")
+    world = load_world(scenario.world)
+    config = track_world_targets(with_budget(CFG, "trials"), world)
+    sim = SimulatedHSR(world, scenario, config, seed=0)
+    agent = TrackerAgent(config, world=world.world_map(), seed=0)
+    dwell = config.targets.min_dwell_s
+    found_at, cycles = [], []  # (t, name) of each finding of the served target; (t, served) after each cycle
+    while sim.time < 12.0:
+        served, was_seen = agent.served.name, agent.served.seen
+        snap = agent.step(sim.observe())
+        sim.command(snap.command)
+        if agent.targets[served].seen and not was_seen:
+            found_at.append((snap.t, served))
+        cycles.append((snap.t, agent.served.name))
+    assert found_at, "the served target was never found: the scenario no longer tests the dwell"
+    for t_found, name in found_at:
+        held = [s for t, s in cycles if t_found <= t < t_found + dwell]
+        assert held and set(held) == {name}, (t_found, name, sorted(set(held)))
+
+
 def test_the_turns_baseline_serves_each_target_for_its_dwell_time_in_order():
     values = {"cup": _value(0.0), "keys": _value(10.0, failed=True), "pen": _value(0.0)}
-    turns = dict(found=(), attention="turns", config=CFG)
+    turns = dict(attention="turns", config=CFG)
     assert choose_target(values, served="cup", served_since_s=CFG.targets.dwell_s - 0.1, **turns) == "cup"
     assert choose_target(values, served="cup", served_since_s=CFG.targets.dwell_s, **turns) == "pen"  # keys failed
     assert choose_target(values, served="pen", served_since_s=CFG.targets.dwell_s, **turns) == "cup"

@@ -419,10 +419,14 @@ class TrackerAgent:
                or self.attention == "turns")
         if not due:
             return
+        if self.attention == "value" and self.served.name in found:
+            self._served_since = frame.t  # the dwell restarts: a target just found is watched before the robot turns away
         values = {}
         for name, track in self.targets.items():
             unseen = track.unseen_s(frame.t)
-            if self.attention == "turns":  # the turns need no value: who is Irrecoverable is all they read
+            if self.attention == "turns" or unseen <= 0.0 or track.failed:
+                # v_t = 0 whatever the re-location chance (in view, or Irrecoverable), and the turns read
+                # only who is Irrecoverable: no action models to build
                 values[name] = TargetValue(unseen_s=unseen, relocation=0.0, priority=self.priority(name), failed=track.failed)
                 continue
             upd = updates[name]
@@ -432,7 +436,7 @@ class TrackerAgent:
                                          intrinsics=frame.intrinsics, config=cfg, spread=track.spread)
             values[name] = target_value(models, track.context.belief, unseen_s=unseen, priority=self.priority(name),
                                         failed=track.failed, config=cfg)
-        chosen = choose_target(values, served=self.served.name, served_since_s=frame.t - self._served_since, found=found,
+        chosen = choose_target(values, served=self.served.name, served_since_s=frame.t - self._served_since,
                                attention=self.attention, config=cfg)
         if chosen != self.served.name:
             self._serve(chosen, frame.t)

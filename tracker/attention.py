@@ -19,8 +19,10 @@ how much it matters: a target in view needs nothing (u_t = 0), a long-lost one t
 find comes first, one that nothing would find does not hold the robot. ActiveMove's chance needs a
 view selection of its own per target and is left out of the choice; the served target's decision
 then weighs all three actions. While every target has value 0 (all in view), and for
-``targets.min_dwell_s`` after a switch unless the served target is found or lost for good, the
-served target is kept. Irrecoverable targets are skipped, so a lost one never stops the robot
+``targets.min_dwell_s`` after a switch or after the served target is found (the agent restarts the
+dwell then), unless it is lost for good, the served target is kept: a target just found is watched
+before the robot may turn away from it, where leaving at once would give up the sighting it spent
+the search on (its value drops to 0 the moment it is found). Irrecoverable targets are skipped, so a lost one never stops the robot
 while another can be served; an operator can pin one target.
 
 ``targets.attention = "turns"`` (the evaluation's method ``despot-turns``) is the baseline: the
@@ -30,7 +32,7 @@ targets in turn, ``targets.dwell_s`` each, skipping Irrecoverable ones.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, Mapping, Sequence
+from typing import Literal, Mapping
 
 import numpy as np
 
@@ -76,15 +78,14 @@ def target_value(models: ActionModels, context_belief: np.ndarray, *, unseen_s: 
     return TargetValue(unseen_s=max(float(unseen_s), 0.0), relocation=relocation, priority=priority, failed=failed)
 
 
-def choose_target(values: Mapping[str, TargetValue], *, served: str, served_since_s: float, found: Sequence[str],
+def choose_target(values: Mapping[str, TargetValue], *, served: str, served_since_s: float,
                   attention: Literal["value", "turns"], config: TrackerConfig) -> str:
     """The target to serve (the module's rules).
 
     Args:
         values: every target's :class:`TargetValue`, in the targets' order.
         served: the target served now.
-        served_since_s: how long it has been served.
-        found: the targets whose confirmed sighting started at this frame.
+        served_since_s: how long it has been served (``value``: since it was served or last found).
         attention: the rule, ``value`` or ``turns``.
         config: ``targets.min_dwell_s`` and ``targets.dwell_s``.
     """
@@ -98,7 +99,7 @@ def choose_target(values: Mapping[str, TargetValue], *, served: str, served_sinc
             return served
         order = names[names.index(served) + 1:] + names[:names.index(served) + 1]
         return next(n for n in order if n in alive)
-    if served in alive and served_since_s < cfg.min_dwell_s and served not in found:
+    if served in alive and served_since_s < cfg.min_dwell_s:
         return served
     best = max(alive, key=lambda n: values[n].value)
     if values[best].value <= 0.0 or (served in alive and values[best].value <= values[served].value):
