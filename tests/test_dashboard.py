@@ -390,6 +390,7 @@ def test_time_plots_keep_the_last_minute_and_metrics_follow_known_answer(server)
     np.testing.assert_allclose([ctx[1][-1], ctx[4][-1]], [b[0], b[3]])
     act = np.asarray(dash.panels.plot_action.data[1])
     assert act[-1] == 0.0 and 2.0 in act
+    assert dash.panels.plot_targets is None  # one target: no per-target plot
     text = dash.panels.metrics.content
     assert "SR 1.00" in text and "ART 2.00 s" in text
     assert len(dash.records) == 700 and cycle_record(snap, Truth()).truth_visible is True
@@ -581,7 +582,7 @@ def test_demo_with_two_targets_draws_each_in_its_colour_and_the_operator_pins_on
         for _ in range(5):
             snap = app.runner.cycle()
         truth = app.sim.ground_truth()
-        app.dashboard.render(snap, None, truth, force=True)
+        app.dashboard.update(snap, None, truth)  # recorded (the plots' history) and rendered
         scene, names = app.dashboard.scene, set(app.server.scene._handle_from_node_name)
         assert {"/truth/target_bottle", "/truth/target_mug"} <= names
         for part in truth.targets:  # each target's mesh where its truth is
@@ -598,6 +599,12 @@ def test_demo_with_two_targets_draws_each_in_its_colour_and_the_operator_pins_on
         assert not scene.target_nodes[served][0].visible and scene.estimate_label.text == f"{served} (served)"
         rows = re.findall(r'data-target="(\w+)"', app.dashboard.panels.targets.content)
         assert rows == ["bottle", "mug"] and "&#9664; served" in app.dashboard.panels.targets.content
+        plot = app.dashboard.panels.plot_targets  # each target's b(Visible) in its colour, the served one marked
+        assert [s["label"].split(" ")[0] for s in plot.series[1:]] == ["bottle", "mug"]
+        assert [s["stroke"] for s in plot.series[1:]] == ["#%02x%02x%02x" % target_color(k) for k in range(2)]
+        assert [("(served)" in s["label"]) for s in plot.series[1:]] == [p.served for p in snap.targets]
+        np.testing.assert_allclose([col[-1] for col in plot.data[1:]], [p.context_belief[0] for p in snap.targets])
+        assert plot.data[0][-1] == 0.0  # the cycle rendered last, at the right edge
         serve = app.dashboard.controls.serve
         assert serve.visible and tuple(serve.options) == ("Auto", "bottle", "mug")
         serve.value = other.name  # the operator pins the other target
@@ -625,8 +632,10 @@ def test_demo_with_two_targets_draws_each_in_its_colour_and_the_operator_pins_on
         c.target_name.value = "mug"
         click(c.remove_target_button)
         snap = app.runner.cycle()
-        app.dashboard.render(snap, None, app.sim.ground_truth(), force=True)
+        app.dashboard.update(snap, None, app.sim.ground_truth())
         assert list(app.runner.agent.targets) == ["bottle", "keys"] and tuple(serve.options) == ("Auto", "bottle", "keys")
         assert "mug" not in app.dashboard.scene.target_nodes
+        plot = app.dashboard.panels.plot_targets  # the plot made anew for the targets now tracked
+        assert [s["label"].split(" ")[0] for s in plot.series[1:]] == ["bottle", "keys"] and len(plot.data) == 3
     finally:
         app.close()

@@ -5,8 +5,10 @@ updated by assigning to their handles. What an operator must always see (the act
 bars with the planner's re-location models beside them, Theta) comes first, without a folder; the
 camera, the plots and the metrics follow in folders that can be collapsed. The time plots follow
 the paper's time analysis (fig. 6): distance to the target, the context belief b(s) (eq. 22-23)
-and the action over the last minute; their legends show the latest values (the series labels are
-rewritten at each refresh), not uPlot's ``--`` of a cursor off the plot. The contexts have the
+and the action over the last minute, of the served target; with several targets a fourth plot has
+each target's b(Visible) in its colour, the served one marked. Their legends show the latest
+values (the series labels are rewritten at each refresh), not uPlot's ``--`` of a cursor off the
+plot. The contexts have the
 colours of :mod:`hsr_bridge.palette`, as in the evaluation report's figures.
 """
 
@@ -305,7 +307,9 @@ class PanelsView:
             self.image = gui.add_image(np.zeros((120, 160, 3), np.uint8), label=None, format="jpeg", jpeg_quality=80)
             self.image_note = gui.add_markdown("")
         z = np.zeros(1)
-        with gui.add_folder("Plots (last minute)", expand_by_default=True):
+        self._gui = gui
+        self._plots = gui.add_folder("Plots (last minute)", expand_by_default=True)
+        with self._plots:
             self.plot_distance = gui.add_uplot((z,) * (3 if with_truth else 2), self._distance_series(None),
                                                title="distance camera-target (m)", legend=uplot.Legend(live=False),
                                                scales={"x": uplot.Scale(time=False)}, aspect=2.0)
@@ -319,9 +323,16 @@ class PanelsView:
         with gui.add_folder("Metrics", expand_by_default=True):
             self.metrics = gui.add_markdown("**Metrics so far:** -")
             self.perf = gui.add_markdown("**Rate:** -")
+        self.plot_targets: Any | None = None
+        """Several targets: each one's b(Visible) over time (None with one target)."""
+        self._plot_target_names: tuple[str, ...] = ()
         self._hist_lock = threading.Lock()
         self._hist_t: deque[float] = deque()
         self._hist_rows: deque[tuple[float, ...]] = deque()
+        self._target_names: tuple[str, ...] = ()
+        self._served = ""
+        self._target_t: deque[float] = deque()
+        self._target_rows: deque[tuple[float, ...]] = deque()
         self._wall: deque[float] = deque(maxlen=50)
         self._last_plot = -math.inf
         self._last_image = -math.inf
@@ -348,6 +359,36 @@ class PanelsView:
         name = "none" if row is None or row[6] < 0 else ACTION_NAMES.get(Action(int(row[6])), "none")
         return u.Series(label="t (s)"), u.Series(label=f"action {name}", stroke="#e8590c", width=2)
 
+    def _targets_series(self, names: Sequence[str], row: np.ndarray | None) -> tuple[Any, ...]:
+        u = self._uplot
+        return (u.Series(label="t (s)"),) + tuple(
+            u.Series(label=f"{name}{' (served)' if name == self._served else ''} {_value(row, k)}",
+                     stroke="#%02x%02x%02x" % target_color(k), width=3 if name == self._served else 1.5)
+            for k, name in enumerate(names))
+
+    def _update_targets_plot(self) -> None:
+        """The targets' plot, made anew when the set of targets changes (a series per target)."""
+        with self._hist_lock:
+            names, t, rows = self._target_names, list(self._target_t), list(self._target_rows)
+        if names != self._plot_target_names:
+            if self.plot_targets is not None:
+                self.plot_targets.remove()
+                self.plot_targets = None
+            self._plot_target_names = names
+            if names:
+                z = np.zeros(1)
+                with self._plots:
+                    self.plot_targets = self._gui.add_uplot(
+                        (z,) * (len(names) + 1), self._targets_series(names, None), title="each target: b(Visible)",
+                        legend=self._uplot.Legend(live=False),
+                        scales={"x": self._uplot.Scale(time=False), "y": self._uplot.Scale(range=(0.0, 1.0))}, aspect=2.0)
+        if self.plot_targets is None or not t:
+            return
+        x = np.asarray(t, dtype=np.float64)
+        values = np.asarray(rows, dtype=np.float64).reshape(len(t), len(names))
+        self.plot_targets.data = (x - x[-1],) + tuple(values.T)
+        self.plot_targets.series = self._targets_series(names, values[-1])
+
     # ---------------------------------------------------------------------------- history
     def set_image_note(self, text: str) -> None:
         """A line under the camera image (a replay says there that the images were not logged)."""
@@ -357,6 +398,8 @@ class PanelsView:
         with self._hist_lock:
             self._hist_t.clear()
             self._hist_rows.clear()
+            self._target_t.clear()
+            self._target_rows.clear()
             self._wall.clear()
 
     def record(self, snapshot: Snapshot, truth: Any, wall_time: float) -> None:
@@ -373,15 +416,27 @@ class PanelsView:
         b = np.nan_to_num(np.asarray(snapshot.context_belief, dtype=np.float64).ravel(), nan=0.0)
         b = b[:4] if b.size >= 4 else np.zeros(4)
         a = float(int(snapshot.action)) if snapshot.action is not None else -1.0
+        names = tuple(part.name for part in snapshot.targets)
+        visible = tuple(_belief_values(part.context_belief)[0][0] for part in snapshot.targets)
+        start = float(snapshot.t) - self._opt.plot_window_s - 1e-6
         with self._hist_lock:
             if self._hist_t and snapshot.t < self._hist_t[-1]:  # time went back: a reset or a seek
                 self._hist_t.clear()
                 self._hist_rows.clear()
+            if names != self._target_names or (self._target_t and snapshot.t < self._target_t[-1]):
+                self._target_t.clear()  # another set of targets: its plot starts anew
+                self._target_rows.clear()
+                self._target_names = names
+            self._served = next((part.name for part in snapshot.targets if part.served), "")
             self._hist_t.append(float(snapshot.t))
             self._hist_rows.append((d_est, d_true, *map(float, b), a))
-            while self._hist_t and self._hist_t[0] < snapshot.t - self._opt.plot_window_s - 1e-6:
-                self._hist_t.popleft()
-                self._hist_rows.popleft()
+            if names:
+                self._target_t.append(float(snapshot.t))
+                self._target_rows.append(visible)
+            for times, rows in ((self._hist_t, self._hist_rows), (self._target_t, self._target_rows)):
+                while times and times[0] < start:
+                    times.popleft()
+                    rows.popleft()
             self._wall.append(wall_time)
 
     @property
@@ -426,6 +481,7 @@ class PanelsView:
                 self.plot_distance.series = self._distance_series(last)
                 self.plot_context.series = self._context_series(last)
                 self.plot_action.series = self._action_series(last)
+            self._update_targets_plot()
         if metrics_text is not None:
             self.metrics.content = metrics_text
         cost = "" if render_cost_s is None else f" · dashboard {1000 * render_cost_s:.1f} ms"
