@@ -270,6 +270,27 @@ def test_a_served_target_just_found_is_watched_for_the_minimum_dwell_before_the_
         assert held and set(held) == {name}, (t_found, name, sorted(set(held)))
 
 
+def test_a_target_context_change_held_with_the_confidence_is_a_replanning_point_once():
+    from types import SimpleNamespace
+
+    from tracker.target import TargetTrack
+
+    track = TargetTrack("cup", CFG, world=load_world("lab").world_map(), rng=np.random.default_rng(0), context_truth=None)
+    c = CFG.agent.context_change_confidence
+    changes = []
+    for belief in ([0.9, 0.1, 0, 0],           # the first confident context: a change from none
+                   [0.9, 0.1, 0, 0],           # the same: none
+                   [0.45, c - 0.01, 0.1, 0],   # Occluded most likely, below the confidence: none
+                   [0.1, c, 0, 0],             # Occluded at the confidence: a change
+                   [0.1, 0.9, 0, 0],           # held: none
+                   [0.9, 0.1, 0, 0]):          # back to Visible: a change
+        track.context = SimpleNamespace(belief=np.array(belief, dtype=np.float64))
+        track._note_context()
+        changes.append(track.context_changed)
+    assert changes == [True, False, False, True, False, True]
+    assert track.confident_context == Context.VISIBLE
+
+
 def test_the_turns_baseline_serves_each_target_for_its_dwell_time_in_order():
     values = {"cup": _value(0.0), "keys": _value(10.0, failed=True), "pen": _value(0.0)}
     turns = dict(attention="turns", config=CFG)

@@ -116,7 +116,6 @@ class TrackerAgent:
         self._action: Action | None = None
         self._executor: Executor | None = None
         self._status: ActionStatus = "idle"
-        self._prev_context: Context | None = None
         self.last_snapshot: Snapshot | None = None
         self.operator.note_robot(None, None)
 
@@ -141,7 +140,6 @@ class TrackerAgent:
     def _serve(self, name: str, t: float | None) -> None:
         self.served, self._served_since = self.targets[name], t
         self._action = None  # replan for the target served now
-        self._prev_context = None
 
     def priority(self, name: str) -> float:
         """w_t of a target: the operator's, else the configuration's (:mod:`tracker.attention`)."""
@@ -348,17 +346,12 @@ class TrackerAgent:
              events: list[str]) -> Command:
         """Replan if due, step the action's executor, apply overrides and the safety layer."""
         cfg = self.config
-        belief = self.served.context.belief
-        most_likely = Context(int(np.argmax(belief)))
-        context_changed = most_likely != self._prev_context and belief[most_likely] >= cfg.agent.context_change_confidence
         replan = (
             self._action is None
             or completed
-            or (cfg.agent.replan_on_context_change and context_changed)
+            or (cfg.agent.replan_on_context_change and self.served.context_changed)
             or self.policy.wants_replan(target_seen=features.target, action=self._action)
         )
-        if self._prev_context is None or context_changed:
-            self._prev_context = most_likely
         inp = ExecutorInput(t=frame.t, q=q, features=features, estimate=estimate, q_star=self.views.q_star,
                             people=taker, world=self.world)
         planner_failed = False
@@ -416,7 +409,7 @@ class TrackerAgent:
         found = [n for n, t in self.targets.items() if t.seen and not seen_before.get(n, False)]
         lost = [n for n, t in self.targets.items() if seen_before.get(n, False) and not t.seen]
         due = (updates[self.served.name].completed or found or lost or self.served.failed or self._action is None
-               or self.attention == "turns")
+               or any(t.context_changed for t in self.targets.values()) or self.attention == "turns")
         if not due:
             return
         if self.attention == "value" and self.served.name in found:

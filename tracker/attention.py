@@ -3,8 +3,9 @@
 Every target keeps its own filter, context belief and failure clock (:mod:`tracker.target`); the
 robot serves one at a time: the decision (:mod:`tracker.decision`) reads the served target's
 belief and the executors follow it. The choice is made at the replanning points: the running
-action completes, a target is found or lost (its confirmed sighting starts or stops), or the
-served one is declared Irrecoverable.
+action completes, a target is found or lost (its confirmed sighting starts or stops), a target's
+most likely context changes (:attr:`tracker.target.TargetTrack.context_changed`, the rule by which
+the served target's decision replans), or the served one is declared Irrecoverable.
 
 ``targets.attention = "value"`` serves the target of highest value
 

@@ -98,6 +98,10 @@ class TargetTrack:
         self.filter: ParticleFilter | None = None
         self.failed = False
         self.seen = False  # a confirmed sighting at the last frame
+        self.confident_context: Context | None = None
+        """The last most likely context held with ``agent.context_change_confidence`` (None before the first)."""
+        self.context_changed = False
+        """At the last frame, the most likely context changed to another held with that confidence (a replanning point)."""
         self._t: float | None = None
         self._status: ActionStatus = "idle"
 
@@ -197,7 +201,17 @@ class TargetTrack:
             self.context.declare(Context.IRRECOVERABLE)
             if shadow is not None:
                 shadow.declare(Context.IRRECOVERABLE)
+        self._note_context()
         return TargetUpdate(features, theta, taker, scene, estimate, completed)
+
+    def _note_context(self) -> None:
+        """:attr:`context_changed` and :attr:`confident_context` after this frame's belief."""
+        belief = self.context.belief
+        most_likely = Context(int(np.argmax(belief)))
+        self.context_changed = (most_likely != self.confident_context
+                                and belief[most_likely] >= self.config.agent.context_change_confidence)
+        if self.confident_context is None or self.context_changed:
+            self.confident_context = most_likely
 
     def recover(self, t: float | None) -> None:
         """The operator resumed after a declared failure: count the time unseen from ``t``, start b(s) afresh."""
