@@ -42,7 +42,7 @@ from .operator import OVERRIDE_ACTIONS, OperatorEvent, OperatorInputs
 from .people import PERSON_OCCLUDER, PersonTracks, person_occluders
 from .safety import SafetyLayer, is_limit_note
 from .snapshot import ActionStatus, Override, Snapshot, TargetSnapshot
-from .target import TargetTrack, TargetUpdate
+from .target import TargetTrack, TargetUpdate, context_change
 from .types import Action, Command, Context, Frame, InvalidInputError, Occluder, WorldMap
 from .view_selection import ViewPlanner
 
@@ -116,6 +116,7 @@ class TrackerAgent:
         self._action: Action | None = None
         self._executor: Executor | None = None
         self._status: ActionStatus = "idle"
+        self._prev_context: Context | None = None
         self.last_snapshot: Snapshot | None = None
         self.operator.note_robot(None, None)
 
@@ -140,6 +141,7 @@ class TrackerAgent:
     def _serve(self, name: str, t: float | None) -> None:
         self.served, self._served_since = self.targets[name], t
         self._action = None  # replan for the target served now
+        self._prev_context = None
 
     def priority(self, name: str) -> float:
         """w_t of a target: the operator's, else the configuration's (:mod:`tracker.attention`)."""
@@ -346,10 +348,14 @@ class TrackerAgent:
              events: list[str]) -> Command:
         """Replan if due, step the action's executor, apply overrides and the safety layer."""
         cfg = self.config
+        # The served target's own change, counted from when it began to be served (unlike
+        # TargetTrack.context_changed, which the choice of the target reads, counted throughout).
+        context_changed, self._prev_context = context_change(self.served.context.belief, self._prev_context,
+                                                             confidence=cfg.agent.context_change_confidence)
         replan = (
             self._action is None
             or completed
-            or (cfg.agent.replan_on_context_change and self.served.context_changed)
+            or (cfg.agent.replan_on_context_change and context_changed)
             or self.policy.wants_replan(target_seen=features.target, action=self._action)
         )
         inp = ExecutorInput(t=frame.t, q=q, features=features, estimate=estimate, q_star=self.views.q_star,

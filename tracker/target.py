@@ -33,7 +33,7 @@ from .people import TakerTracker
 from .snapshot import ActionStatus
 from .types import Action, Context, Frame, Occluder, WorldMap
 
-__all__ = ["TargetTrack", "TargetUpdate"]
+__all__ = ["context_change", "TargetTrack", "TargetUpdate"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +55,15 @@ class TargetUpdate:
     scene: SceneOccluders
     estimate: np.ndarray
     completed: bool
+
+
+def context_change(belief: np.ndarray, last: Context | None, *, confidence: float) -> tuple[bool, Context]:
+    """Whether the most likely context of ``belief`` is a change from ``last`` (another context,
+    held with at least ``confidence``: ``agent.context_change_confidence``), and the context to
+    remember: the new one on a change or when there was none, else ``last``."""
+    most_likely = Context(int(np.argmax(belief)))
+    changed = most_likely != last and belief[most_likely] >= confidence
+    return changed, most_likely if last is None or changed else last
 
 
 class TargetTrack:
@@ -206,12 +215,8 @@ class TargetTrack:
 
     def _note_context(self) -> None:
         """:attr:`context_changed` and :attr:`confident_context` after this frame's belief."""
-        belief = self.context.belief
-        most_likely = Context(int(np.argmax(belief)))
-        self.context_changed = (most_likely != self.confident_context
-                                and belief[most_likely] >= self.config.agent.context_change_confidence)
-        if self.confident_context is None or self.context_changed:
-            self.confident_context = most_likely
+        self.context_changed, self.confident_context = context_change(
+            self.context.belief, self.confident_context, confidence=self.config.agent.context_change_confidence)
 
     def recover(self, t: float | None) -> None:
         """The operator resumed after a declared failure: count the time unseen from ``t``, start b(s) afresh."""
