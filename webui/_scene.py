@@ -488,7 +488,7 @@ class SceneView:
         served one is drawn by the nodes above, its estimate labelled with its name."""
         parts = snapshot.targets
         for name in [n for n in self.target_nodes if n not in {p.name for p in parts}]:
-            for h in self.target_nodes.pop(name):
+            for h in reversed(self.target_nodes.pop(name)):  # the label before the estimate it hangs from
                 h.remove()
         served = next((p.name for p in parts if p.served), None)
         self.estimate_label.text = "estimate" if served is None else f"{served} (served)"
