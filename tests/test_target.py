@@ -249,22 +249,27 @@ def test_the_served_target_is_the_one_of_highest_priority_times_time_unseen_time
 def test_a_served_target_just_found_is_watched_for_the_minimum_dwell_before_the_robot_turns_away():
     # two_targets, seed 0: the served bottle is found within the first second while the mug is
     # out of sight. Its value drops to 0 the moment it is found, so a rule that re-chooses then
-    # turns to the mug in that very cycle and gives the sighting up; the dwell restarts instead.
+    # turns to the mug in that very cycle and gives the sighting up; the dwell restarts instead,
+    # at the first finding after each switch (not at every finding of a flickering detection:
+    # the robot turns to the other target again within the episode).
     scenario = load_scenario("two_targets")
     world = load_world(scenario.world)
     config = track_world_targets(with_budget(CFG, "trials"), world)
     sim = SimulatedHSR(world, scenario, config, seed=0)
     agent = TrackerAgent(config, world=world.world_map(), seed=0)
     dwell = config.targets.min_dwell_s
-    found_at, cycles = [], []  # (t, name) of each finding of the served target; (t, served) after each cycle
-    while sim.time < 12.0:
+    found_at, cycles = [], []  # (t, name) of the first finding of the served target after each switch; (t, served)
+    first = True
+    while sim.time < 30.0:
         served, was_seen = agent.served.name, agent.served.seen
         snap = agent.step(sim.observe())
         sim.command(snap.command)
-        if agent.targets[served].seen and not was_seen:
+        if first and agent.targets[served].seen and not was_seen:
             found_at.append((snap.t, served))
+            first = False
         cycles.append((snap.t, agent.served.name))
-    assert found_at, "the served target was never found: the scenario no longer tests the dwell"
+        first = first or agent.served.name != served
+    assert len(found_at) >= 2, "the served target was found after fewer than two switches: the scenario no longer tests the dwell"
     for t_found, name in found_at:
         held = [s for t, s in cycles if t_found <= t < t_found + dwell]
         assert held and set(held) == {name}, (t_found, name, sorted(set(held)))

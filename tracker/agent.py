@@ -110,6 +110,7 @@ class TrackerAgent:
             self._add_target(name)
         self.served: TargetTrack = self.targets[names[0]]
         self._served_since: float | None = None
+        self._watched = False
         self.crowd = PersonTracks(cfg.agent)
         self.views = ViewPlanner(cfg, self.world, self._rng)
         self._last_t: float | None = None
@@ -140,6 +141,7 @@ class TrackerAgent:
 
     def _serve(self, name: str, t: float | None) -> None:
         self.served, self._served_since = self.targets[name], t
+        self._watched = False  # found since it began to be served (tracker.attention: the dwell restarts once)
         self._action = None  # replan for the target served now
         self._prev_context = None
 
@@ -418,8 +420,10 @@ class TrackerAgent:
                or any(t.context_changed for t in self.targets.values()) or self.attention == "turns")
         if not due:
             return
-        if self.attention == "value" and self.served.name in found:
-            self._served_since = frame.t  # the dwell restarts: a target just found is watched before the robot turns away
+        if self.attention == "value" and self.served.name in found and not self._watched:
+            # the dwell restarts at the served target's first finding: it is watched before the robot
+            # turns away (once: a target that flickers in and out of detection does not hold the robot)
+            self._served_since, self._watched = frame.t, True
         values = {}
         for name, track in self.targets.items():
             unseen = track.unseen_s(frame.t)

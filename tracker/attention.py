@@ -20,10 +20,12 @@ how much it matters: a target in view needs nothing (u_t = 0), a long-lost one t
 find comes first, one that nothing would find does not hold the robot. ActiveMove's chance needs a
 view selection of its own per target and is left out of the choice; the served target's decision
 then weighs all three actions. While every target has value 0 (all in view), and for
-``targets.min_dwell_s`` after a switch or after the served target is found (the agent restarts the
-dwell then), unless it is lost for good, the served target is kept: a target just found is watched
-before the robot may turn away from it, where leaving at once would give up the sighting it spent
-the search on (its value drops to 0 the moment it is found). Irrecoverable targets are skipped, so a lost one never stops the robot
+``targets.min_dwell_s`` after a switch or after the served target's first finding since the switch
+(the agent restarts the dwell then), unless it is lost for good, the served target is kept: a target
+just found is watched before the robot may turn away from it, where leaving at once would give up
+the sighting it spent the search on (its value drops to 0 the moment it is found). The dwell
+restarts once per switch: restarted at every finding, a target whose detections flicker would hold
+the robot for good while the others are lost. Irrecoverable targets are skipped, so a lost one never stops the robot
 while another can be served; an operator can pin one target.
 
 ``targets.attention = "turns"`` (the evaluation's method ``despot-turns``) is the baseline: the
@@ -86,7 +88,7 @@ def choose_target(values: Mapping[str, TargetValue], *, served: str, served_sinc
     Args:
         values: every target's :class:`TargetValue`, in the targets' order.
         served: the target served now.
-        served_since_s: how long it has been served (``value``: since it was served or last found).
+        served_since_s: how long it has been served (``value``: since it was served, or first found since).
         attention: the rule, ``value`` or ``turns``.
         config: ``targets.min_dwell_s`` and ``targets.dwell_s``.
     """

@@ -569,9 +569,9 @@ class TargetsConfig(_Section):
     """How the target to serve is chosen: ``value``, the one of highest priority x time unseen x
     discounted re-location chance; ``turns``, each in turn for ``dwell_s`` (the baseline)."""
     min_dwell_s: float = field(default=5.0, metadata=bounds(0.0))
-    """``value``: after a switch, and after the served target is found, it is kept at least this long
-    unless declared Irrecoverable (against switching at every replanning point, and against turning
-    away from a target in the cycle it is found)."""
+    """``value``: after a switch, and after the served target's first finding since, it is kept at least
+    this long unless declared Irrecoverable (against switching at every replanning point, and against
+    turning away from a target in the cycle it is found)."""
     dwell_s: float = field(default=10.0, metadata=bounds(0.0, lo_open=True))
     """``turns``: each target is served this long, then the next (skipping Irrecoverable ones)."""
 
