@@ -25,8 +25,8 @@ then weighs all three actions. While every target has value 0 (all in view), and
 just found is watched before the robot may turn away from it, where leaving at once would give up
 the sighting it spent the search on (its value drops to 0 the moment it is found). The dwell
 restarts once per switch: restarted at every finding, a target whose detections flicker would hold
-the robot for good while the others are lost. Irrecoverable targets are skipped, so a lost one never stops the robot
-while another can be served; an operator can pin one target.
+the robot for good while the others are lost. Irrecoverable targets are skipped, so a lost one
+never stops the robot while another can be served; an operator can pin one target.
 
 ``targets.attention = "turns"`` (the evaluation's method ``despot-turns``) is the baseline: the
 targets in turn, ``targets.dwell_s`` each, skipping Irrecoverable ones.

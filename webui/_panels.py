@@ -8,8 +8,8 @@ the paper's time analysis (fig. 6): distance to the target, the context belief b
 and the action over the last minute, of the served target; with several targets a fourth plot has
 each target's b(Visible) in its colour, the served one marked. Their legends show the latest
 values (the series labels are rewritten at each refresh), not uPlot's ``--`` of a cursor off the
-plot. The contexts have the
-colours of :mod:`hsr_bridge.palette`, as in the evaluation report's figures.
+plot. The contexts have the colours of :mod:`hsr_bridge.palette`, as in the evaluation report's
+figures.
 """
 
 from __future__ import annotations
@@ -359,17 +359,17 @@ class PanelsView:
         name = "none" if row is None or row[6] < 0 else ACTION_NAMES.get(Action(int(row[6])), "none")
         return u.Series(label="t (s)"), u.Series(label=f"action {name}", stroke="#e8590c", width=2)
 
-    def _targets_series(self, names: Sequence[str], row: np.ndarray | None) -> tuple[Any, ...]:
+    def _targets_series(self, names: Sequence[str], served: str, row: np.ndarray | None) -> tuple[Any, ...]:
         u = self._uplot
         return (u.Series(label="t (s)"),) + tuple(
-            u.Series(label=f"{name}{' (served)' if name == self._served else ''} {_value(row, k)}",
-                     stroke="#%02x%02x%02x" % target_color(k), width=3 if name == self._served else 1.5)
+            u.Series(label=f"{name}{' (served)' if name == served else ''} {_value(row, k)}",
+                     stroke="#%02x%02x%02x" % target_color(k), width=3 if name == served else 1.5)
             for k, name in enumerate(names))
 
     def _update_targets_plot(self) -> None:
         """The targets' plot, made anew when the set of targets changes (a series per target)."""
         with self._hist_lock:
-            names, t, rows = self._target_names, list(self._target_t), list(self._target_rows)
+            names, t, rows, served = self._target_names, list(self._target_t), list(self._target_rows), self._served
         if names != self._plot_target_names:
             if self.plot_targets is not None:
                 self.plot_targets.remove()
@@ -379,7 +379,7 @@ class PanelsView:
                 z = np.zeros(1)
                 with self._plots:
                     self.plot_targets = self._gui.add_uplot(
-                        (z,) * (len(names) + 1), self._targets_series(names, None), title="each target: b(Visible)",
+                        (z,) * (len(names) + 1), self._targets_series(names, served, None), title="each target: b(Visible)",
                         legend=self._uplot.Legend(live=False),
                         scales={"x": self._uplot.Scale(time=False), "y": self._uplot.Scale(range=(0.0, 1.0))}, aspect=2.0)
         if self.plot_targets is None or not t:
@@ -387,7 +387,7 @@ class PanelsView:
         x = np.asarray(t, dtype=np.float64)
         values = np.asarray(rows, dtype=np.float64).reshape(len(t), len(names))
         self.plot_targets.data = (x - x[-1],) + tuple(values.T)
-        self.plot_targets.series = self._targets_series(names, values[-1])
+        self.plot_targets.series = self._targets_series(names, served, values[-1])
 
     # ---------------------------------------------------------------------------- history
     def set_image_note(self, text: str) -> None:
