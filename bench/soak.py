@@ -112,6 +112,18 @@ def rss_bytes() -> int:
             return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+def rss_split() -> tuple[int, int] | None:
+    """(anonymous, file-backed) resident bytes (``RssAnon``, ``RssFile`` + ``RssShmem`` of
+    /proc/self/status), or None off Linux: growth of the file-backed part is code and data of
+    libraries paged in as new code paths run (reclaimable, shared), not live memory of this process."""
+    try:
+        with open("/proc/self/status") as f:
+            kb = {k: int(v.split()[0]) for k, v in (line.split(":", 1) for line in f) if k.startswith("Rss")}
+        return kb["RssAnon"] * 1024, (kb["RssFile"] + kb.get("RssShmem", 0)) * 1024
+    except (OSError, KeyError, ValueError):
+        return None
+
+
 def slope_per_hour(x_s: np.ndarray, y_bytes: np.ndarray) -> float:
     """Least-squares slope of ``y`` (bytes) against ``x`` (seconds), in MiB per hour; NaN for fewer than 2 points."""
     if len(x_s) < 2 or np.ptp(x_s) <= 0:
@@ -191,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     trace_s = fit_s if args.trace_minutes is None else min(args.trace_minutes * 60.0, total_s)
     stall_s = config.safety.cycle_stall_s
     rss0 = rss_bytes()
-    rss_warm, heap_warm = None, None
+    rss_warm, heap_warm, split_warm = None, None, None
     # Preallocated, so that the soak's own bookkeeping does not grow the heap it measures.
     capacity = int(total_s * config.camera.perception_rate * 1.2) + 1000
     lat_step = np.full(capacity, np.nan)  # written now: its pages count from the start
@@ -208,6 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     episode, episodes_failed = 0, 0
     episode_t0 = sim.time
     next_sample = SAMPLE_S
+    seen_modules = set(sys.modules)
     wall0 = time.perf_counter()
     cycles = 0
     elapsed = 0.0
@@ -227,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         if rss_warm is None and elapsed >= args.warmup_s:
             settle()
-            rss_warm, heap_warm = rss_bytes(), heap_in_use()
+            rss_warm, heap_warm, split_warm = rss_bytes(), heap_in_use(), rss_split()
         if args.tracemalloc and not tracing and elapsed >= total_s - trace_s:
             import tracemalloc
 
@@ -242,10 +255,17 @@ def main(argv: list[str] | None = None) -> int:
             if n_sampled < n_samples:
                 samples[n_sampled] = (elapsed, time.perf_counter() - wall0, rss, np.nan if heap is None else heap, log_bytes)
                 n_sampled += 1
+            split = rss_split()
+            modules = set(sys.modules)
+            new_modules = sorted(modules - seen_modules)
+            seen_modules = modules
             print(f"  {elapsed / 60:5.1f} sim min  {cycles:6d} cycles  rss {rss / MIB:7.1f} MiB  "
-                  f"heap {'?' if heap is None else f'{heap / MIB:7.1f} MiB'}  "
+                  + ("" if split is None else f"(anon {split[0] / MIB:.1f}, file {split[1] / MIB:.1f})  ")
+                  + f"heap {'?' if heap is None else f'{heap / MIB:7.1f} MiB'}  "
                   f"wall {time.perf_counter() - wall0:6.0f} s"
-                  + ("" if writer is None else f"  log {log_bytes / MIB:7.1f} MiB in {len(writer.parts)} part(s)"),
+                  + ("" if writer is None else f"  log {log_bytes / MIB:7.1f} MiB in {len(writer.parts)} part(s)")
+                  + (f"  first imported: {', '.join(new_modules[:6])}{' ...' if len(new_modules) > 6 else ''}"
+                     if new_modules and n_sampled > 1 else ""),
                   flush=True)
             next_sample += SAMPLE_S
         if snap.failed or sim.done:
@@ -265,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         trace1 = tracemalloc.take_snapshot()
         tracemalloc.stop()
     settle()
-    rss1, heap1 = rss_bytes(), heap_in_use()
+    rss1, heap1, split1 = rss_bytes(), heap_in_use(), rss_split()
     base = rss_warm if rss_warm is not None else rss0
     growth = (rss1 - base) / base
     n = min(cycles, capacity)
@@ -284,6 +304,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"memory at start:         {rss0 / MIB:.1f} MiB (process start), "
           f"{base / MIB:.1f} MiB (after {args.warmup_s:.0f} s warm-up)")
     print(f"memory at end:           {rss1 / MIB:.1f} MiB  (growth {100 * growth:+.1f} % of the warm-up figure)")
+    if split_warm and split1:
+        print(f"  of which anonymous:     {split_warm[0] / MIB:.1f} -> {split1[0] / MIB:.1f} MiB "
+              f"({100 * (split1[0] - split_warm[0]) / split_warm[0]:+.1f} %); file-backed (libraries' pages): "
+              f"{split_warm[1] / MIB:.1f} -> {split1[1] / MIB:.1f} MiB")
     if heap_warm and heap1:
         print(f"C heap in use:           {heap_warm / MIB:.1f} MiB after warm-up -> {heap1 / MIB:.1f} MiB at end "
               f"({100 * (heap1 - heap_warm) / heap_warm:+.1f} %)")
