@@ -36,6 +36,7 @@ rclpy is imported only when this command runs (never by ``activetrack --help``).
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import logging
 import os
 import sys
@@ -84,6 +85,10 @@ message; measured with ``bench/stop_latency.py`` (README, Reliability)."""
 
 STARTUP_STOP_REASON = "start-up: waiting for an operator's Resume"
 """The latched stop a run starts with (without ``--autostart``)."""
+
+SHUTDOWN_REPORT_S = 8.0
+"""A shutdown (loop, robot, log, dashboard) still running after this many seconds prints every
+thread's stack on stderr, so that a stuck one is named (it goes on waiting)."""
 
 
 class RosSession:
@@ -253,7 +258,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     def _terminate(*_: Any) -> None:
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, _terminate)  # SIGTERM stops the base like Ctrl+C does
+    # Ctrl+C and SIGTERM end the run here, in the main thread, whatever handlers rclpy's init put
+    # in place before; the shutdown below stops the base and shuts rclpy down.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _terminate)
     if session.url:
         print(f"activetrack run: dashboard at {session.url}", flush=True)
     stop_topic = session.robot.params.topics.stop
@@ -279,7 +287,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         pass
     finally:
         robot = session.robot
-        session.close()
+        faulthandler.dump_traceback_later(SHUTDOWN_REPORT_S)
+        try:
+            session.close()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
         cycles = session.runner.cycles  # read once the loop has stopped: the count of every cycle it ran
         drops = ", ".join(f"{k} {v}" for k, v in sorted(robot.drops.items())) or "none"
         print(f"activetrack run: {cycles} cycles, {robot.twists_sent} twists and {robot.head_goals_sent} head goals sent; "
