@@ -481,8 +481,8 @@ class RunLogWriter:
         return self.failed
 
     def _report(self, line: str) -> None:
-        """Under the I/O lock, outside the lock (so never in a cycle's way): the one error line, then the
-        callbacks (a failing callback is logged)."""
+        """Under the I/O lock but not the writer's lock (so never in a cycle's way): the one error line,
+        then the callbacks (a failing callback is logged)."""
         log.error("%s", line)
         for fn in list(self._callbacks):
             try:
