@@ -58,6 +58,9 @@ def bench_render(width: int, height: int, frames: int, sensing: str, *, rgb: boo
     qs = views(sim, 64)
     poses = [camera_pose(q, cfg.head) for q in qs]
     prims = sim.primitives()
+    r = sim.camera.render(poses[0], prims, sim.world.num_ids, colors=sim._colors, rgb=rgb)  # warm-up: loads the compiled code
+    if sense:
+        sim.sensors.measure(r, qs[0])
     cpu0, wall0 = time.process_time(), time.perf_counter()
     for i in range(frames):
         pose = poses[i % len(poses)]

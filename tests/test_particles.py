@@ -232,7 +232,7 @@ def test_random_update_sequences_never_produce_nan():
 
 
 def test_keep_in_world_equals_the_obstacle_by_obstacle_rule():
-    """The footprint test is batched over the obstacles; the result must be the sequential rule's
+    """The compiled pass over the particles must give the sequential rule's result
     (a particle lifted onto one obstacle may land inside the next one)."""
     from tracker.motion import keep_in_world
     from tracker.types import WorldMap

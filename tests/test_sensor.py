@@ -275,3 +275,19 @@ def test_depth_hidden_points_match_a_per_point_lookup():
                 ref[i] = False
         assert np.array_equal(got, ref)
         assert 0 < (fov & ~got).sum() < fov.sum()  # the depth image hides some of the points in view
+
+
+def test_points_on_a_wall_face_are_not_hidden_by_that_wall():
+    """Particles kept in the room by its bounds lie exactly on a wall's face plane: the segment to
+    them ends on the face without entering the wall (a product with 1 / d instead of a division
+    made t_enter one ulp below 1 and hid about half of them)."""
+    rng = np.random.default_rng(13)
+    wall = BoxOccluder(center=(4.05, 0.0, 1.25), size=(0.1, 6.0, 2.5))
+    pts = np.column_stack([np.full(400, 4.0), rng.uniform(-2.5, 2.5, 400), rng.uniform(0.1, 2.0, 400)])
+    origins = rng.uniform([-2.0, -2.0, 0.5], [3.5, 2.0, 1.3], (30, 3))
+    assert not occluded(pts, origins, [wall]).any()
+    q = np.column_stack([origins[:, :2], np.zeros((30, 3))])
+    q[:, 3:5] = look_at_angles(q, np.array([4.0, 0.0, 1.0]))
+    poses = camera_poses(q)
+    assert np.array_equal(visible(pts, poses, K, CFG, [wall]), visible(pts, poses, K, CFG))
+    assert visible(pts, poses, K, CFG).mean() > 0.1  # many of them are in view

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from .config import MotionConfig
@@ -113,35 +114,36 @@ class VelocityEstimate:
             self._velocity *= self.cfg.velocity_decay ** dt
 
 
+@numba.njit(cache=True, nogil=True)
+def _keep_in_world(positions, bounds, boxes, lift) -> None:
+    """:func:`keep_in_world` for (N, 3) positions, bounds (x0, x1, y0, y1) and the (B, 6) boxes
+    (lower, upper) a target can rest on, particle by particle."""
+    x0, x1, y0, y1 = bounds[0], bounds[1], bounds[2], bounds[3]
+    for i in range(positions.shape[0]):
+        x, y = positions[i, 0], positions[i, 1]
+        x = x0 if x < x0 else (x1 if x > x1 else x)
+        y = y0 if y < y0 else (y1 if y > y1 else y)
+        positions[i, 0], positions[i, 1] = x, y
+        for b in range(boxes.shape[0]):
+            if boxes[b, 0] <= x <= boxes[b, 3] and boxes[b, 1] <= y <= boxes[b, 4] and boxes[b, 2] <= positions[i, 2] <= boxes[b, 5]:
+                positions[i, 2] = boxes[b, 5] + lift
+
+
 def keep_in_world(positions: np.ndarray, world: WorldMap, cfg: MotionConfig) -> None:
     """Put particles back in the world (in place): the target is in the room, never inside furniture.
 
     Particles outside the world's bounds go back on its edge; those inside a static obstacle whose
     top is below ``target_height_range[1]`` go on its top surface, ``surface_clearance`` above it
     (walls and tall cabinets are left alone: nothing rests inside or on them). The obstacles are
-    taken in order (a particle lifted onto one may land inside the next); the footprint test,
-    which the lift does not change, runs for all of them at once, the height test only for the
-    particles inside a footprint.
+    taken in order (a particle lifted onto one may land inside the next). Compiled (numba): one
+    pass over the particles.
     """
-    x0, x1, y0, y1 = world.bounds
-    np.clip(positions[:, 0], x0, x1, out=positions[:, 0])
-    np.clip(positions[:, 1], y0, y1, out=positions[:, 1])
     z_max = cfg.target_height_range[1]
     lift = cfg.surface_clearance
-    boxes = [box for box in world.obstacles if not box.upper[2] + lift > z_max]
-    if not boxes:
-        return
-    lo = np.array([box.lower for box in boxes])  # (B, 3)
-    hi = np.array([box.upper for box in boxes])
-    x = positions[:, 0]
-    y = positions[:, 1]
-    in_xy = (x >= lo[:, 0:1]) & (x <= hi[:, 0:1])  # (B, N)
-    in_xy &= y >= lo[:, 1:2]
-    in_xy &= y <= hi[:, 1:2]
-    for b in np.flatnonzero(in_xy.any(axis=1)):
-        idx = np.flatnonzero(in_xy[b])
-        z = positions[idx, 2]
-        positions[idx[(z >= lo[b, 2]) & (z <= hi[b, 2])], 2] = hi[b, 2] + lift
+    boxes = [np.concatenate([box.lower, box.upper]) for box in world.obstacles if not box.upper[2] + lift > z_max]
+    if positions.dtype != np.float64 or positions.ndim != 2 or positions.shape[1] != 3:
+        raise InvalidInputError(f"positions: expected a float64 (N, 3) array, got {positions.dtype} {positions.shape}")
+    _keep_in_world(positions, np.asarray(world.bounds, dtype=np.float64), np.array(boxes, dtype=np.float64).reshape(-1, 6), float(lift))
 
 
 def check_context_belief(context_belief: np.ndarray) -> np.ndarray:

@@ -12,11 +12,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from tracker.types import CameraIntrinsics
 
-from .geometry import Box, Primitive, aabb, ray_primitive, surface_normals
+from .geometry import BOX, CYLINDER, Primitive, aabb, box_t, cylinder_t, primitive_table, sphere_t, surface_normals
 from .world import FLOOR_ID, NO_HIT_ID
 
 __all__ = ["RenderResult", "DepthCamera"]
@@ -25,6 +26,70 @@ _NEAR = 1e-3
 # corner index pairs of the 12 edges of a box whose corners are enumerated as bits (x, y, z)
 _EDGES = np.array([(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)])
 _CORNER_BITS = np.array([[(i >> 0) & 1, (i >> 1) & 1, (i >> 2) & 1] for i in range(8)], dtype=np.float64)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _cast(o, rays, kinds, params, rects, ids, d_min, d_max, hit_t, labels, depth, prim_index, projected, front) -> None:
+    """Every pixel's ray against the floor and, inside each primitive's rectangle, the primitives.
+
+    Writes hit_t (nearest t, ``inf`` none), labels (instance ids; 0 beyond d_max), depth (float32,
+    NaN outside [d_min, d_max]), prim_index (the nearest primitive's row, when it has the image's
+    shape), projected[id] (pixels within d_max each instance would cover alone) and front[k] (the
+    primitive is the nearest somewhere).
+
+    Args:
+        o: (3,) camera centre; rays: (6, H, W), rows 0-2 the ray direction components in ``map``,
+            rows 3-5 written with their inverses.
+        kinds, params: the primitive table (:func:`.geometry.primitive_table`), K rows.
+        rects: (K, 4) pixel rectangles (v0, v1, u0, u1); an empty one is culled.
+        ids: (K,) instance ids.
+    """
+    dx, dy, dz, ix, iy, iz = rays[0], rays[1], rays[2], rays[3], rays[4], rays[5]
+    h, w = dx.shape
+    oz = o[2]
+    for v in range(h):
+        for u in range(w):
+            ix[v, u], iy[v, u], iz[v, u] = 1.0 / dx[v, u], 1.0 / dy[v, u], 1.0 / dz[v, u]
+    for v in range(h):
+        for u in range(w):
+            t = -oz * iz[v, u] if (oz > 0) & (dz[v, u] < 0) else np.inf  # the floor z = 0, from above
+            hit_t[v, u] = t
+            labels[v, u] = FLOOR_ID if t < np.inf else NO_HIT_ID
+    index = prim_index.shape[0] == h
+    t_row = np.empty(w)
+    for k in range(kinds.shape[0]):
+        v0, v1, u0, u1 = rects[k, 0], rects[k, 1], rects[k, 2], rects[k, 3]
+        if v1 <= v0 or u1 <= u0:
+            continue
+        count = 0
+        prm = params[k]
+        kind = kinds[k]
+        for v in range(v0, v1):
+            if kind == BOX:  # one loop per kind, branch-free inside: it vectorises
+                for u in range(u0, u1):
+                    t_row[u] = box_t(o, ix[v, u], iy[v, u], iz[v, u], prm)
+            elif kind == CYLINDER:
+                for u in range(u0, u1):
+                    t_row[u] = cylinder_t(o, dx[v, u], dy[v, u], dz[v, u], prm)
+            else:
+                for u in range(u0, u1):
+                    t_row[u] = sphere_t(o, dx[v, u], dy[v, u], dz[v, u], prm)
+            for u in range(u0, u1):
+                t = t_row[u]
+                count += t <= d_max
+                if t < hit_t[v, u]:
+                    hit_t[v, u] = t
+                    labels[v, u] = ids[k]
+                    front[k] = True
+                    if index:
+                        prim_index[v, u] = k
+        projected[ids[k]] += count
+    for v in range(h):
+        for u in range(w):
+            t = hit_t[v, u]
+            if t > d_max:
+                labels[v, u] = NO_HIT_ID
+            depth[v, u] = np.nan if (t < d_min) | (t > d_max) else np.float32(t)
 
 
 @dataclass
@@ -74,12 +139,22 @@ class DepthCamera:
         component as one contiguous image (the same products as rays @ R^T, row by row)."""
         self._aabbs: dict = {}
         """Primitive -> (lower, upper) of the last frame's primitives (:meth:`_bounds`)."""
+        self._scratch = np.empty((6, h, w))
+        """Each frame's map-frame ray directions (rows 0-2) and their inverses (rows 3-5), written in
+        place: a frame of 320 x 240 would otherwise allocate (and the allocator map and fault in)
+        3.7 MB of temporaries."""
 
     def ray_directions(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Map-frame direction components (H, W) of every pixel ray for a camera pose T_map_camera."""
         h, w = self.intrinsics.height, self.intrinsics.width
         d = np.asarray(pose)[:3, :3] @ self._rays_cam_t
         return d[0].reshape(h, w), d[1].reshape(h, w), d[2].reshape(h, w)
+
+    def _directions(self, pose: np.ndarray) -> np.ndarray:
+        """:meth:`ray_directions` into the camera's scratch rows 0-2 ((3, H, W), valid until the next frame)."""
+        d = self._scratch[:3]
+        np.matmul(pose[:3, :3], self._rays_cam_t, out=d.reshape(3, -1))
+        return d
 
     def _bounds(self, primitives: list[tuple[int, Primitive]]) -> tuple[np.ndarray, np.ndarray]:
         """(K, 3) lower and upper corners of the primitives' bounding boxes.
@@ -149,50 +224,36 @@ class DepthCamera:
         """
         pose = np.asarray(pose, dtype=np.float64)
         h, w = self.intrinsics.height, self.intrinsics.width
-        o = pose[:3, 3]
-        dx, dy, dz = self.ray_directions(pose)
-        with np.errstate(divide="ignore"):
-            inv = (1.0 / dx, 1.0 / dy, 1.0 / dz)
-        # floor plane z = 0, seen from above
-        if o[2] > 0:
-            t_floor = np.where(dz < 0, -o[2] * inv[2], np.inf)
-        else:
-            t_floor = np.full((h, w), np.inf)
-        hit_t = t_floor
-        labels = np.where(np.isfinite(t_floor), FLOOR_ID, NO_HIT_ID).astype(np.int32)
-        prim_index = np.full((h, w), -1, dtype=np.int32) if rgb else None
-        prim_rects: list[tuple[int, int, int, int]] = []
+        o = np.ascontiguousarray(pose[:3, 3])
+        dx, dy, dz = self._directions(pose)
+        hit_t = np.empty((h, w))
+        labels = np.empty((h, w), dtype=np.int32)
+        depth = np.empty((h, w), dtype=np.float32)
+        prim_index = np.full((h, w), -1, dtype=np.int32) if rgb else np.empty((0, 0), dtype=np.int32)
         projected = np.zeros(num_ids, dtype=np.int64)
         rects: dict[int, tuple[int, int, int, int]] = {}
         extents: dict[int, tuple[float, float, float, float]] = {}
+        prim_rects: list[tuple[int, int, int, int, int]] = []
         if primitives:
             lowers, uppers = self._bounds(primitives)
             rect_arr, extent_arr = self._rects(pose, lowers, uppers)
-            rect_list, extent_list = rect_arr.tolist(), extent_arr.tolist()
-            for k, (iid, prim) in enumerate(primitives):
-                v0, v1, u0, u1 = rect_list[k]
-                if v1 <= v0 or u1 <= u0:
-                    continue
-                sl = (slice(v0, v1), slice(u0, u1))
-                t = ray_primitive(prim, o, dx[sl], dy[sl], dz[sl],
-                                  inv=(inv[0][sl], inv[1][sl], inv[2][sl]) if isinstance(prim, Box) else None)
-                projected[iid] += int(np.count_nonzero(t <= self.d_max))
-                cur = hit_t[sl]
-                closer = t < cur
-                if not closer.any():
-                    continue
-                np.copyto(cur, t, where=closer)
-                labels[sl][closer] = iid
-                if prim_index is not None:
-                    prim_index[sl][closer] = k
-                    prim_rects.append((k, v0, v1, u0, u1))
-                r = rects.get(iid)
-                rects[iid] = (v0, v1, u0, u1) if r is None else (min(r[0], v0), max(r[1], v1), min(r[2], u0), max(r[3], u1))
-                e, x = extents.get(iid), tuple(extent_list[k])
-                extents[iid] = x if e is None else (min(e[0], x[0]), max(e[1], x[1]), min(e[2], x[2]), max(e[3], x[3]))
-        labels[hit_t > self.d_max] = NO_HIT_ID
-        depth = hit_t.astype(np.float32)
-        depth[(hit_t < self.d_min) | (hit_t > self.d_max)] = np.nan
+            ids = np.array([iid for iid, _ in primitives], dtype=np.int64)
+            kinds, params = primitive_table([prim for _, prim in primitives])
+        else:
+            rect_arr, extent_arr = np.zeros((0, 4), dtype=np.int64), np.zeros((0, 4))
+            ids, kinds, params = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros((0, 6))
+        front = np.zeros(len(primitives), dtype=np.bool_)
+        _cast(o, self._scratch, kinds, params, rect_arr, ids, self.d_min, self.d_max, hit_t, labels, depth, prim_index, projected, front)
+        rect_list, extent_list = rect_arr.tolist(), extent_arr.tolist()
+        for k in np.flatnonzero(front).tolist():  # the primitives nearest somewhere, in order
+            iid = int(ids[k])
+            v0, v1, u0, u1 = rect_list[k]
+            if rgb:
+                prim_rects.append((k, v0, v1, u0, u1))
+            r = rects.get(iid)
+            rects[iid] = (v0, v1, u0, u1) if r is None else (min(r[0], v0), max(r[1], v1), min(r[2], u0), max(r[3], u1))
+            e, x = extents.get(iid), tuple(extent_list[k])
+            extents[iid] = x if e is None else (min(e[0], x[0]), max(e[1], x[1]), min(e[2], x[2]), max(e[3], x[3]))
         image = None
         if rgb:
             image = self._shade(o, (dx, dy, dz), hit_t, labels, prim_index, prim_rects, primitives, colors)

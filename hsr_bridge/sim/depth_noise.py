@@ -21,6 +21,7 @@ draws from another (one per candidate pixel).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from .camera import RenderResult
@@ -30,22 +31,65 @@ from .world import Instance
 __all__ = ["depth_edges", "DepthNoise"]
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _is_edge(z, jump, v: int, u: int) -> bool:
+    """Pixel (v, u) has a 4-neighbour nearer by more than ``jump`` times its own depth (float32)."""
+    h, w = z.shape
+    zz = z[v, u]
+    lim = jump * zz
+    return ((u > 0 and zz - z[v, u - 1] > lim) or (u + 1 < w and zz - z[v, u + 1] > lim)
+            or (v > 0 and zz - z[v - 1, u] > lim) or (v + 1 < h and zz - z[v + 1, u] > lim))
+
+
+@numba.njit(cache=True, nogil=True)
+def _edges(z, jump, out) -> None:
+    for v in range(z.shape[0]):
+        for u in range(z.shape[1]):
+            out[v, u] = _is_edge(z, jump, v, u)
+
+
 def depth_edges(z: np.ndarray, jump_fraction: float) -> np.ndarray:
     """(H, W) bool: pixels with a 4-neighbour nearer by more than ``jump_fraction`` of their own depth.
 
     NaN (no depth) neighbours never make an edge.
     """
-    edge = np.zeros(z.shape, dtype=bool)
-    jump = np.float32(jump_fraction) * z
-    every, head, tail = slice(None), slice(None, -1), slice(1, None)
-    neighbours = (((every, head), (every, tail)), ((head, every), (tail, every)))  # (v, u)-(v, u + 1), (v, u)-(v + 1, u)
-    with np.errstate(invalid="ignore"):
-        for a, b in neighbours:
-            diff = z[a] - z[b]
-            edge[a] |= diff > jump[a]  # a is the far side
-            np.negative(diff, out=diff)
-            edge[b] |= diff > jump[b]  # b is the far side
-    return edge
+    out = np.empty(z.shape, dtype=bool)
+    _edges(np.asarray(z, dtype=np.float32), np.float32(jump_fraction), out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _dropout_chances(z, labels, surface, lossy, edges, jump, keep, drop, candidates) -> int:
+    """drop = each pixel's chance of no depth: its surface's (``lossy``), combined on the far side of
+    a depth edge (``edges``; a jump of more than ``jump`` of the depth) with the edge's as
+    1 - (1 - a)(1 - b), ``keep`` = 1 - b (float32);
+    the pixels with a chance > 0 go to ``candidates`` in row-major order. Returns their number."""
+    one = np.float32(1.0)
+    count = 0
+    for v in range(z.shape[0]):
+        for u in range(z.shape[1]):
+            d = surface[labels[v, u]] if lossy else np.float32(0.0)
+            if edges and _is_edge(z, jump, v, u):
+                d = one - (one - d) * keep
+            drop[v, u] = d
+            if d > 0:
+                candidates[count] = v * z.shape[1] + u
+                count += 1
+    return count
+
+
+@numba.njit(cache=True, nogil=True)
+def _drop_and_range(out, drop, candidates, draws, lo, hi) -> None:
+    """NaN where a candidate's draw falls below its chance, then where the depth is outside [lo, hi]."""
+    flat = out.reshape(-1)
+    chance = drop.reshape(-1)
+    for k in range(draws.shape[0]):
+        i = candidates[k]
+        if draws[k] < chance[i]:
+            flat[i] = np.nan
+    for i in range(flat.shape[0]):
+        if flat[i] < lo or flat[i] > hi:
+            flat[i] = np.nan
 
 
 class DepthNoise:
@@ -69,6 +113,9 @@ class DepthNoise:
         self.surface_dropout = np.array([by_surface[i.surface] for i in instances], dtype=np.float32)
         """(num_ids,) dropout probability of each instance's pixels."""
         self.passthrough = params.exact and camera.depth_max_m >= camera.image_range_m
+        self._drop, self._candidates = np.empty((0, 0), dtype=np.float32), np.empty(0, dtype=np.int64)
+        """Each frame's dropout chances and candidate pixels, written in place (per-frame temporaries
+        of an image's size are mapped and faulted in anew by the allocator)."""
 
     def apply(self, render: RenderResult) -> np.ndarray:
         """The measured (H, W) float32 depth of a render (the render's own array when nothing applies)."""
@@ -84,15 +131,12 @@ class DepthNoise:
             out += z  # z + k z^2 n
         else:
             out = z.copy()
-        lossy = [iid for iid in render.rects if self.surface_dropout[iid] > 0]
-        drop = self.surface_dropout[render.labels] if lossy else np.zeros(z.shape, dtype=np.float32)
-        if p.edge_dropout > 0:
-            edge = depth_edges(z, p.edge_jump_fraction)
-            drop[edge] = 1.0 - (1.0 - drop[edge]) * np.float32(1.0 - p.edge_dropout)
-        candidates = np.flatnonzero(drop > 0)
-        if candidates.size:
-            lost = self.dropout_rng.random(candidates.size, dtype=np.float32) < drop.ravel()[candidates]
-            out.ravel()[candidates[lost]] = np.nan
-        with np.errstate(invalid="ignore"):
-            out[(out < self.camera.depth_min_m) | (out > self.camera.depth_max_m)] = np.nan
+        lossy = any(self.surface_dropout[iid] > 0 for iid in render.rects)
+        if self._drop.shape != z.shape:
+            self._drop, self._candidates = np.empty(z.shape, dtype=np.float32), np.empty(z.size, dtype=np.int64)
+        drop, candidates = self._drop, self._candidates
+        count = _dropout_chances(z, render.labels, self.surface_dropout, lossy, p.edge_dropout > 0, np.float32(p.edge_jump_fraction),
+                                 np.float32(1.0 - p.edge_dropout), drop, candidates)
+        draws = self.dropout_rng.random(count, dtype=np.float32) if count else np.empty(0, dtype=np.float32)
+        _drop_and_range(out, drop, candidates, draws, np.float32(self.camera.depth_min_m), np.float32(self.camera.depth_max_m))
         return out

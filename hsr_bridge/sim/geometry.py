@@ -9,14 +9,17 @@ the camera sees and what the dashboard draws cannot drift apart.
 Ray functions take one origin ``o`` (3,) and direction components ``dx, dy, dz`` as arrays of
 any (equal) shape; they need not be unit length. They return the ray parameter ``t`` of the
 first hit in front of the origin (``t > T_EPS``), ``inf`` where the ray misses. With the
-camera's directions scaled so that their optical-axis component is 1, ``t`` is the depth.
+camera's directions scaled so that their optical-axis component is 1, ``t`` is the depth. The
+per-ray tests are compiled (numba; :func:`box_t`, :func:`cylinder_t`, :func:`sphere_t`) and
+shared by the camera's render loop and the laser.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Union
+from typing import Sequence, Union
 
+import numba
 import numpy as np
 
 __all__ = [
@@ -28,7 +31,8 @@ __all__ = [
     "ray_box",
     "ray_cylinder",
     "ray_sphere",
-    "ray_primitive",
+    "ray_nearest",
+    "primitive_table",
     "surface_normals",
     "aabb",
     "primitive_mesh",
@@ -75,106 +79,157 @@ class Sphere:
 Primitive = Union[Box, Cylinder, Sphere]
 
 
-def ray_box(o, dx, dy, dz, lower, upper, *, inv=None) -> np.ndarray:
-    """Slab test of rays against an axis-aligned box.
+BOX, CYLINDER, SPHERE = 0, 1, 2
+"""Kinds of the rows of a primitive table (:func:`primitive_table`)."""
 
-    Args:
-        o: (3,) ray origin.
-        dx, dy, dz: direction components, arrays of one shape.
-        lower, upper: (3,) box corners.
-        inv: optional precomputed ``(1/dx, 1/dy, 1/dz)`` (the camera reuses them for every box).
 
-    Returns:
-        t of the entry point, ``inf`` for a miss or when the origin is inside the box.
+def primitive_table(primitives: Sequence[Primitive]) -> tuple[np.ndarray, np.ndarray]:
+    """The primitives as (K,) kinds and (K, 6) parameters, the compiled ray tests' input: a box's
+    lower and upper corners, a cylinder's centre, radius and full height, a sphere's centre and
+    radius."""
+    kinds = np.empty(len(primitives), dtype=np.int64)
+    params = np.zeros((len(primitives), 6))
+    for k, prim in enumerate(primitives):
+        if isinstance(prim, Box):
+            kinds[k] = BOX
+            params[k, :3], params[k, 3:] = prim.lower, prim.upper
+        elif isinstance(prim, Cylinder):
+            kinds[k] = CYLINDER
+            params[k, :3], params[k, 3], params[k, 4] = prim.center, prim.radius, prim.height
+        elif isinstance(prim, Sphere):
+            kinds[k] = SPHERE
+            params[k, :3], params[k, 3] = prim.center, prim.radius
+        else:
+            raise TypeError(f"not a primitive: {prim!r}")
+    return kinds, params
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _fmin(a: float, b: float) -> float:
+    """numpy's fmin: the smaller, ignoring a NaN (0 x inf of a ray on a slab plane); selects only."""
+    return b if a != a else (a if b != b else (a if a < b else b))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _fmax(a: float, b: float) -> float:
+    """numpy's fmax: the larger, ignoring a NaN; selects only."""
+    return b if a != a else (a if b != b else (a if a > b else b))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def box_t(o, ix, iy, iz, prm) -> float:
+    """Slab test of one ray (origin o, inverse direction components ix, iy, iz) against the box
+    prm[0:3] - prm[3:6]: the entry t, ``inf`` for a miss or when the origin is inside the box.
+    Branch-free, so that a loop of it over rays vectorises."""
+    a = (prm[0] - o[0]) * ix
+    b = (prm[3] - o[0]) * ix
+    t_near, t_far = _fmin(a, b), _fmax(a, b)
+    a = (prm[1] - o[1]) * iy
+    b = (prm[4] - o[1]) * iy
+    t_near, t_far = _fmax(t_near, _fmin(a, b)), _fmin(t_far, _fmax(a, b))
+    a = (prm[2] - o[2]) * iz
+    b = (prm[5] - o[2]) * iz
+    t_near, t_far = _fmax(t_near, _fmin(a, b)), _fmin(t_far, _fmax(a, b))
+    return t_near if (t_near <= t_far) & (t_near > T_EPS) else np.inf
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def cylinder_t(o, dx, dy, dz, prm) -> float:
+    """One ray against the vertical cylinder of centre prm[0:3], radius prm[3], full height prm[4].
+
+    The side solves ``|(o + t d - c)_xy|^2 = r^2`` for the smaller root, in the stable form
+    ``t = c / (-b + sqrt(disc))`` for approaching rays (b < 0); a cap hit solves ``(o + t d)_z =
+    z_cap`` with the hit point inside the disc. ``inf`` where the ray misses or starts inside.
     """
-    if inv is None:
-        with np.errstate(divide="ignore"):
-            inv = (1.0 / np.asarray(dx), 1.0 / np.asarray(dy), 1.0 / np.asarray(dz))
-    shape = np.shape(inv[0])
-    inv = tuple(np.atleast_1d(x) for x in inv)
-    # In place: three temporaries of the rays' shape besides the result, whatever the slabs.
-    with np.errstate(invalid="ignore"):
-        a = b = c = t_near = t_far = None
-        for axis in range(3):
-            a = np.multiply(lower[axis] - o[axis], inv[axis], out=a)
-            b = np.multiply(upper[axis] - o[axis], inv[axis], out=b)
-            if t_near is None:
-                t_near = np.fmin(a, b)
-                t_far = np.fmax(a, b)
-            else:
-                c = np.fmin(a, b, out=c)
-                np.fmax(t_near, c, out=t_near)
-                np.fmax(a, b, out=a)
-                np.fmin(t_far, a, out=t_far)
-        hit = np.less_equal(t_near, t_far)
-        hit &= t_near > T_EPS
-    t_near[~hit] = np.inf
-    return t_near.reshape(shape)
-
-
-def ray_cylinder(o, dx, dy, dz, center, radius: float, height: float) -> np.ndarray:
-    """Rays against a vertical cylinder (side and both caps).
-
-    The side solves ``|(o + t d - c)_xy|^2 = r^2`` for the smaller root; a cap hit solves
-    ``(o + t d)_z = z_cap`` with the hit point inside the disc.
-
-    Returns:
-        t of the first hit, ``inf`` where the ray misses or starts inside the cylinder.
-    """
-    cx, cy, cz = float(center[0]), float(center[1]), float(center[2])
-    z0, z1 = cz - 0.5 * height, cz + 0.5 * height
-    ox, oy, oz = float(o[0]) - cx, float(o[1]) - cy, float(o[2])
-    r2 = radius * radius
-    a = dx * dx + dy * dy
-    b = ox * dx + oy * dy
+    z0, z1 = prm[2] - 0.5 * prm[4], prm[2] + 0.5 * prm[4]
+    ox, oy, oz = o[0] - prm[0], o[1] - prm[1], o[2]
+    r2 = prm[3] * prm[3]
     c = ox * ox + oy * oy - r2
-    out = np.full(np.shape(dx), np.inf)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        if c > 0.0:  # origin outside the infinite cylinder: the side can be hit
-            disc = b * b - a * c
-            # Stable smaller root: t = c / (-b + sqrt(disc)) for b < 0 (approaching rays).
-            t_side = c / (-b + np.sqrt(disc))
-            z = oz + t_side * dz
-            ok = (disc >= 0.0) & (b < 0.0) & (t_side > T_EPS) & (z >= z0) & (z <= z1)
-            out = np.where(ok, t_side, out)
-        if oz > z1 or oz < z0:  # a cap faces the origin
-            zc = z1 if oz > z1 else z0
-            t_cap = (zc - oz) / dz
-            px = ox + t_cap * dx
-            py = oy + t_cap * dy
-            ok = (t_cap > T_EPS) & (px * px + py * py <= r2)
-            out = np.where(ok & (t_cap < out), t_cap, out)
+    out = np.inf
+    if c > 0.0:  # origin outside the infinite cylinder: the side can be hit
+        a = dx * dx + dy * dy
+        b = ox * dx + oy * dy
+        disc = b * b - a * c
+        t_side = c / (-b + np.sqrt(disc))
+        z = oz + t_side * dz
+        if disc >= 0.0 and b < 0.0 and t_side > T_EPS and z >= z0 and z <= z1:
+            out = t_side
+    if oz > z1 or oz < z0:  # a cap faces the origin
+        zc = z1 if oz > z1 else z0
+        t_cap = (zc - oz) / dz
+        px = ox + t_cap * dx
+        py = oy + t_cap * dy
+        if t_cap > T_EPS and px * px + py * py <= r2 and t_cap < out:
+            out = t_cap
     return out
 
 
-def ray_sphere(o, dx, dy, dz, center, radius: float) -> np.ndarray:
-    """Rays against a sphere: smaller root of ``|o + t d - c|^2 = r^2``.
-
-    Returns:
-        t of the entry point, ``inf`` for a miss or an origin inside the sphere.
-    """
-    ox, oy, oz = (float(o[i]) - float(center[i]) for i in range(3))
-    c = ox * ox + oy * oy + oz * oz - radius * radius
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def sphere_t(o, dx, dy, dz, prm) -> float:
+    """One ray against the sphere of centre prm[0:3], radius prm[3]: the smaller root of
+    ``|o + t d - c|^2 = r^2``; ``inf`` for a miss or an origin inside the sphere."""
+    ox, oy, oz = o[0] - prm[0], o[1] - prm[1], o[2] - prm[2]
+    c = ox * ox + oy * oy + oz * oz - prm[3] * prm[3]
     if c <= 0.0:
-        return np.full(np.shape(dx), np.inf)
+        return np.inf
     a = dx * dx + dy * dy + dz * dz
     b = ox * dx + oy * dy + oz * dz
-    with np.errstate(invalid="ignore", divide="ignore"):
-        disc = b * b - a * c
-        t = c / (-b + np.sqrt(disc))
-        ok = (disc >= 0.0) & (b < 0.0) & (t > T_EPS)
-    return np.where(ok, t, np.inf)
+    disc = b * b - a * c
+    t = c / (-b + np.sqrt(disc))
+    return t if disc >= 0.0 and b < 0.0 and t > T_EPS else np.inf
 
 
-def ray_primitive(prim: Primitive, o, dx, dy, dz, *, inv=None) -> np.ndarray:
-    """Dispatch to the primitive's ray test."""
-    if isinstance(prim, Box):
-        return ray_box(o, dx, dy, dz, prim.lower, prim.upper, inv=inv)
-    if isinstance(prim, Cylinder):
-        return ray_cylinder(o, dx, dy, dz, prim.center, prim.radius, prim.height)
-    if isinstance(prim, Sphere):
-        return ray_sphere(o, dx, dy, dz, prim.center, prim.radius)
-    raise TypeError(f"not a primitive: {prim!r}")
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def primitive_t(kind, o, dx, dy, dz, ix, iy, iz, prm) -> float:
+    """The ray parameter of one ray's first hit on a primitive of the table (``inf``: none)."""
+    if kind == BOX:
+        return box_t(o, ix, iy, iz, prm)
+    if kind == CYLINDER:
+        return cylinder_t(o, dx, dy, dz, prm)
+    return sphere_t(o, dx, dy, dz, prm)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _nearest(o, dx, dy, dz, kinds, params, out) -> None:
+    """out[i] = the nearest hit of ray i over the table's primitives (``inf``: none)."""
+    for i in range(dx.shape[0]):
+        ix, iy, iz = 1.0 / dx[i], 1.0 / dy[i], 1.0 / dz[i]
+        best = np.inf
+        for k in range(kinds.shape[0]):
+            best = min(best, primitive_t(kinds[k], o, dx[i], dy[i], dz[i], ix, iy, iz, params[k]))
+        out[i] = best
+
+
+def _ray_table(o, dx, dy, dz, kinds: np.ndarray, params: np.ndarray) -> np.ndarray:
+    shape = np.broadcast_shapes(np.shape(dx), np.shape(dy), np.shape(dz))
+    d = [np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=np.float64), shape)).ravel() for x in (dx, dy, dz)]
+    out = np.empty(d[0].shape[0])
+    _nearest(np.asarray(o, dtype=np.float64), *d, kinds, params, out)
+    return out.reshape(shape)
+
+
+def ray_nearest(o, dx, dy, dz, primitives: Sequence[Primitive]) -> np.ndarray:
+    """Rays (one origin ``o`` (3,), direction components of one shape) against primitives: the t
+    of each ray's first hit in front of the origin, ``inf`` where it hits none (compiled)."""
+    return _ray_table(o, dx, dy, dz, *primitive_table(primitives))
+
+
+def ray_box(o, dx, dy, dz, lower, upper) -> np.ndarray:
+    """Slab test of rays against the axis-aligned box [lower, upper]: t of the entry point, ``inf``
+    for a miss or when the origin is inside the box."""
+    return _ray_table(o, dx, dy, dz, np.array([BOX]), np.concatenate([lower, upper]).astype(np.float64)[None])
+
+
+def ray_cylinder(o, dx, dy, dz, center, radius: float, height: float) -> np.ndarray:
+    """Rays against a vertical cylinder (side and both caps): t of the first hit, ``inf`` where the
+    ray misses or starts inside the cylinder."""
+    return ray_nearest(o, dx, dy, dz, [Cylinder(tuple(center), float(radius), float(height))])
+
+
+def ray_sphere(o, dx, dy, dz, center, radius: float) -> np.ndarray:
+    """Rays against a sphere: t of the entry point, ``inf`` for a miss or an origin inside the
+    sphere."""
+    return ray_nearest(o, dx, dy, dz, [Sphere(tuple(center), float(radius))])
 
 
 def surface_normals(prim: Primitive, px, py, pz) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -29,7 +29,7 @@ from tracker.types import CameraIntrinsics, Command, Frame, RobotConfiguration
 from .camera import DepthCamera, RenderResult
 from .detector import InstanceVisibility, TruthVisibility, visibility
 from .events import Director, hand_position
-from .geometry import aabb, ray_primitive
+from .geometry import aabb, ray_nearest
 from .odometry import odom_from_map
 from .robot_model import HSRModel, HSRModelParams
 from .scenario import Scenario, check_scenario_world, load_scenario
@@ -386,12 +386,12 @@ class SimulatedHSR:
         o = np.array([x + p.scan_offset_x * math.cos(th), y + p.scan_offset_x * math.sin(th), p.scan_height])
         dx, dy = np.cos(angles + th), np.sin(angles + th)
         dz = np.zeros_like(dx)
-        best = np.full(p.scan_beams, np.inf)
+        cut = []
         for _, prim in self.primitives():
             lo, hi = aabb(prim)
-            if not (lo[2] <= p.scan_height <= hi[2]):
-                continue
-            best = np.minimum(best, ray_primitive(prim, o, dx, dy, dz))
+            if lo[2] <= p.scan_height <= hi[2]:
+                cut.append(prim)
+        best = ray_nearest(o, dx, dy, dz, cut)
         best[best > p.scan_range] = np.inf
         return angles, best
 
