@@ -1,11 +1,12 @@
-"""Simulated RGB-D camera: depth, instance labels and flat-shaded RGB by vectorised ray casting.
+"""Simulated RGB-D camera: depth, instance labels and flat-shaded RGB by ray casting.
 
 Each pixel (u, v) casts one ray through its centre, ``d_cam = ((u + .5 - cx) / fx, (v + .5 - cy) / fy, 1)``
 in the optical frame; because the optical-axis component is 1, the ray parameter of a hit
 *is* the depth (optical-axis z). Per frame the directions are rotated into ``map`` once; then
 every primitive is tested only against the rays inside its projected bounding rectangle
 (near-plane clipped), so small objects cost a few pixels and primitives outside the frustum
-or beyond range cost nothing. The floor (z = 0) is a closed-form plane hit.
+or beyond range cost nothing. The floor (z = 0) is a closed-form plane hit. The loop over
+pixels and primitives is compiled (numba, :func:`_cast`), with the ray tests of :mod:`.geometry`.
 """
 
 from __future__ import annotations
