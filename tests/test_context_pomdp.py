@@ -158,6 +158,32 @@ def test_rewards_are_discounted_by_duration_and_earned_by_keeping_the_target_in_
     assert nxt[0, 0] == Context.VISIBLE and r[0] == pytest.approx(gamma_a[2] * 0.1 * 0.9)
 
 
+def test_robot_moves_of_every_action_with_and_without_a_person_or_q_star():
+    """Track approaches along the line to track_distance and rounds to the nearest cell, Search goes
+    to the nearest known person, ActiveMove to q*; without a person or q* the robot stays."""
+    rng = np.random.default_rng(9)
+    s = _random_states(400, rng)
+    s[:, 1:5] = rng.integers(0, 20, (400, 4))
+    people = np.array([[3, 17], [15, 4], [9, 9]])
+    with_both = _model(q_star_cell=np.array([6, 13]), person_cells=people)
+    bare = _model()
+    cells = 1.3 / 0.5  # track_distance in cells
+    for action in Action:
+        got = with_both.step(s, rng.random(400), int(action))[0][:, 1:3]
+        stay = bare.step(s, rng.random(400), int(action))[0][:, 1:3]
+        for row, g, b in zip(s, got, stay):
+            start, target = row[1:3].astype(float), row[3:5].astype(float)
+            if action == Action.TRACK:
+                d = np.hypot(*(start - target))
+                want = np.rint(target + (start - target) * (cells / d if d > cells else 1.0))
+                assert g.tolist() == want.tolist() and b.tolist() == want.tolist()
+            elif action == Action.SEARCH:
+                assert g.tolist() == people[np.argmin(np.hypot(*(start - people).T))].tolist()
+                assert b.tolist() == row[1:3].tolist()
+            else:
+                assert g.tolist() == [6, 13] and b.tolist() == row[1:3].tolist()
+
+
 def test_upper_bound_is_each_scenarios_exact_mdp_value():
     # An independent value iteration over the scenario's view-contexts must give the same values.
     rng = np.random.default_rng(4)

@@ -55,12 +55,14 @@ from typing import Literal
 
 import numpy as np
 
+from . import _context_kernels
 from .action_models import ActionModels
 from .config import TrackerConfig
 from .despot import Despot, DespotOptions
 from .pomcp import Pomcp, PomcpOptions
 from .context import NUM_OBSERVATIONS, ContextObservationModel, ContextTransitionModel, decode_theta
-from .pomdp import ModelDefaults, categorical_from_uniform, unit_interval
+from .pomdp import ModelDefaults
+from .sensor import depth_coefficient
 from .types import Action, Context, InvalidInputError, WorldMap
 
 __all__ = [
@@ -175,6 +177,11 @@ class ContextPOMDP(ModelDefaults):
         self._cum_transition[..., -1] = 1.0
         self.q_star_cell = None if q_star_cell is None else np.asarray(q_star_cell, np.int64).reshape(2)
         self.person_cells = np.zeros((0, 2), np.int64) if person_cells is None else np.asarray(person_cells, np.int64).reshape(-1, 2)
+        self._q_star = np.zeros(0, np.int64) if self.q_star_cell is None else self.q_star_cell
+        self._lim = np.array(self.grid_shape, np.int64) - 1
+        offsets = np.meshgrid(np.arange(self.grid_shape[0]), np.arange(self.grid_shape[1]), indexing="ij")
+        self._xi = depth_coefficient(self.resolution * np.hypot(*offsets), config.sensor)
+        """(nx, ny) xi(d) of eq. 32 at each robot-target cell offset (the compiled step's table)."""
         # the chain over view-contexts: reaching Visible means the action's view saw the target
         self._chain = np.zeros(self.transition.shape[:3] + (_NUM_VIEW_CONTEXTS,))
         self._chain[..., _VIEW_CONTEXT_OF] = self.transition
@@ -228,32 +235,6 @@ class ContextPOMDP(ModelDefaults):
         """(3,) gamma_a: each action discounts what follows by its expected duration (semi-MDP)."""
         return self._step_discount
 
-    def move_robot(self, states: np.ndarray, actions: int | np.ndarray) -> np.ndarray:
-        """Robot cell after each completed action (Track / Search / ActiveMove), (B, 2).
-
-        ``actions`` is one action for every row, or (B,) one per row.
-        """
-        single = np.ndim(actions) == 0  # then only that action's move is computed
-        chosen = {int(actions)} if single else {_TRACK, _SEARCH, _ACTIVE_MOVE}
-        start = states[:, 1:3].astype(np.float64)
-        new = start
-        if _TRACK in chosen:  # approach the target to within track_cells
-            target = states[:, 3:5].astype(np.float64)
-            delta = start - target
-            dist = np.hypot(delta[:, 0], delta[:, 1])
-            scale = np.where(dist > self.track_cells, self.track_cells / np.maximum(dist, 1e-9), 1.0)
-            track = np.rint(target + delta * scale[:, None])
-            new = track if single else np.where((actions == _TRACK)[:, None], track, new)
-        if _SEARCH in chosen and len(self.person_cells):  # to the nearest known person
-            d = np.hypot(start[:, None, 0] - self.person_cells[None, :, 0], start[:, None, 1] - self.person_cells[None, :, 1])
-            nearest = self.person_cells[np.argmin(d, axis=1)].astype(np.float64)
-            new = nearest if single else np.where((actions == _SEARCH)[:, None], nearest, new)
-        if _ACTIVE_MOVE in chosen and self.q_star_cell is not None:  # to q*
-            goal = np.broadcast_to(self.q_star_cell.astype(np.float64), new.shape)
-            new = goal if single else np.where((actions == _ACTIVE_MOVE)[:, None], goal, new)
-        lim = np.array(self.grid_shape) - 1
-        return np.minimum(np.maximum(new, 0), lim).astype(np.int64)
-
     def feature_probabilities(self, states: np.ndarray) -> np.ndarray:
         """p(theta_i = 1 | s) for each row, (B, 4), from the shared observation model; d of eq. 32
         is the robot-target cell distance in metres."""
@@ -261,22 +242,26 @@ class ContextPOMDP(ModelDefaults):
         return self.observations.feature_probabilities(states[:, 0], distance=d)
 
     def step(self, states, random_numbers, action):
-        """g(s, a, phi): context by T_k(c, a, .), robot cell by the action, Theta by p(Theta | s')."""
-        states = np.asarray(states, np.int64)
-        a = int(action) if np.ndim(action) == 0 else np.asarray(action, np.int64)  # one for all rows, or (B,)
-        now = view_contexts(states)
-        c2, u = categorical_from_uniform(self._cum_transition[states[:, 5], a, now], np.asarray(random_numbers, np.float64))
-        nxt = states.copy()
-        nxt[:, 0] = c2
-        nxt[:, 6] = c2 == _VISIBLE  # a target reached Visible is in the view that found it
-        nxt[:, 1:3] = self.move_robot(states, a)
-        p = self.feature_probabilities(nxt)
-        obs = np.zeros(len(states), np.int64)
-        for i in range(4):  # four features, each drawn from the residual of the same random number
-            bit = u < p[:, i]
-            obs |= bit.astype(np.int64) << i
-            u = unit_interval(np.where(bit, u / p[:, i], (u - p[:, i]) / (1.0 - p[:, i])))
-        return nxt, self.rewards.reward(now, c2, a), obs
+        """g(s, a, phi): context by T_k(c, a, .), robot cell by the action, Theta by p(Theta | s').
+
+        The context is drawn from the uniform phi; the robot moves by the completed action (Track
+        approaches the target to within ``track_cells``, Search goes to the nearest known person,
+        ActiveMove to q*; without a person or q* the robot stays); the features are drawn one by
+        one from the residual of the same uniform. Compiled, row by row
+        (:func:`tracker._context_kernels.step`); ``action`` is one action for every row, or (B,).
+        """
+        states = np.ascontiguousarray(states, np.int64)
+        b = states.shape[0]
+        actions = np.full(b, int(action), np.int64) if np.ndim(action) == 0 else np.ascontiguousarray(action, np.int64)
+        nxt = np.empty_like(states)
+        rewards = np.empty(b)
+        obs = np.empty(b, np.int64)
+        r = self.rewards
+        _context_kernels.step(states, np.ascontiguousarray(random_numbers, np.float64), actions, self._cum_transition,
+                              float(self.track_cells), self.person_cells, self._q_star, self._lim, self.observations.table,
+                              self._xi, float(r.psi), float(r.reward_visible), r.info_gain, r.step_discount, r.step_length,
+                              nxt, rewards, obs)
+        return nxt, rewards, obs
 
     def observation_probability(self, observations, states, action):
         """p(Theta | s') = prod_i p(theta_i | s') (after eq. 31)."""
@@ -292,10 +277,12 @@ class ContextPOMDP(ModelDefaults):
         return self._mdp_value[states[:, 5], view_contexts(states)]
 
     def default_policy(self, states, groups, num_groups):
-        """Per node: argmax_a of the node's mean expected one-step reward, the one-step argmax."""
-        r = self._r_kas[states[:, 5], :, view_contexts(states)]  # (B, 3)
-        sums = np.stack([np.bincount(groups, weights=r[:, a], minlength=num_groups) for a in range(3)], axis=1)
-        return np.argmax(sums, axis=1).astype(np.int64)
+        """Per node: argmax_a of the node's mean expected one-step reward, the one-step argmax
+        (compiled: :func:`tracker._context_kernels.default_policy`)."""
+        out = np.empty(num_groups, np.int64)
+        _context_kernels.default_policy(np.ascontiguousarray(states, np.int64), np.ascontiguousarray(groups, np.int64), int(num_groups),
+                                        self._r_kas, out)
+        return out
 
     def tail_value(self, states):
         """Exact value of repeating ``tail_action`` forever from each state's scenario and context."""
