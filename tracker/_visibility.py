@@ -1,10 +1,10 @@
 """Compiled per-pair visibility tests behind :func:`tracker.sensor.visible` and ``occluded`` (numba).
 
-One loop over (pose, point) pairs does the whole test of fig. 3 for a pair, with no (M, N)
-temporaries: the six frustum planes of the pose, then, only for a point inside the frustum, the
-segment from the camera centre to the point against each occluder that can matter to the pose.
-numpy would evaluate every plane and every occluder for every pair and write each intermediate
-to memory; here a pair stops at its first failed plane or its first occluder hit.
+Per pose, the whole test of fig. 3 without (M, N) temporaries: the six frustum planes over the
+pose's row of points (branch-free, so it vectorises), then, only for the points inside the
+frustum, the segment from the camera centre to the point against each occluder that can matter
+to the pose. numpy evaluated every plane and every occluder for every pair and wrote each
+intermediate to memory.
 
 Exactness: every decision is the per-pair test itself or a comparison that implies it.
 
@@ -13,13 +13,13 @@ Exactness: every decision is the per-pair test itself or a comparison that impli
   the per-pair plane value.
 * An occluder is skipped for a pose when its bounding box and the bounding box of the camera
   centre and the points do not overlap (pure comparisons: every segment lies in the latter box),
-  or when :func:`tracker.sensor` found it wholly outside the pose's viewing pyramid.
+  or when ``tracker.sensor._may_hide_in_view`` found it wholly outside the pose's viewing pyramid.
 * Boxes use the slab test in float64 (a segment that only touches a face does not cross; a point
   inside counts as hidden); spheres the segment's closest approach to the centre in float32, as
   the numpy code before it did (the same rows), their culling box padded far beyond its error.
 
 Compiled on first use and cached next to this file (``cache=True``): the first process after an
-install pays the compilation (``python bench/estimator.py`` prints it), later ones load it.
+install pays the compilation (``python bench/startup.py --cold`` prints it), later ones load it.
 """
 
 from __future__ import annotations
@@ -62,8 +62,9 @@ def _hide(ox, oy, oz, xs, ys, zs, idx, count, boxes, use_b, k_b, spheres, use_s,
 
     Boxes (lower boxes[b, 0:3], upper boxes[b, 3:6]): the slab test in float64, the segment enters
     the box with t_enter < t_exit over t in [0, 1]. Spheres (centre spheres[s, 0:3], radius
-    spheres[s, 3]): the closest approach in float32 (errors around 1e-6 m at room scale, twice the
-    speed), at t* = clip(f.d / d.d, 0, 1) with f = c - o, nearer than the radius. The points are
+    spheres[s, 3]): the closest approach in float32 (errors around 1e-6 m at room scale; the numpy
+    code before it used float32, and so keeps its rows), at t* = clip(f.d / d.d, 0, 1) with
+    f = c - o, nearer than the radius. The points are
     gathered once (d = p - o), then each occluder is one branch-free loop.
     """
     dx, dy, dz = scratch[0], scratch[1], scratch[2]
