@@ -19,6 +19,7 @@ from .robot import Robot
 from .safety import Watchdog
 from .snapshot import Snapshot
 from .types import Command, Frame, InvalidInputError
+from .warmup import warm_up
 
 __all__ = ["AgentRunner", "Listener"]
 
@@ -152,6 +153,9 @@ class AgentRunner:
         """Run the loop in a background thread."""
         if self._thread is not None and self._thread.is_alive():
             return
+        took = warm_up()  # before the watchdog: loading the compiled code would stall the first cycle
+        if took > 2.0:
+            log.info("compiled the tracker's numba code in %.1f s (once after an install; later runs load it)", took)
         if self._use_watchdog and self.watchdog is None:
             # Stops the base when the loop stalls or frames stop coming (thresholds in config.agent).
             self.watchdog = Watchdog(self.agent.config, self._send_stop)
