@@ -284,3 +284,49 @@ def depth_unhide(points, rotation, centre, fx, fy, cx, cy, sx, sy, depth, margin
         measured = np.float64(depth[line, col])
         if np.isfinite(measured) and measured > 0.0 and measured < z - margin:
             row[i] = False
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def frustum_planes(poses, fx, fy, cx, cy, width, height, d_min, d_max, out) -> None:
+    """out[m] = the six planes n.p + b of pose m's field of view (see ``tracker.sensor._frustum_planes``)."""
+    for m in range(poses.shape[0]):
+        r = poses[m]
+        for j in range(3):
+            x, y, z = r[j, 0], r[j, 1], r[j, 2]  # the j-th components of the camera axes
+            out[m, 0, j] = fx * x + cx * z  # u >= 0
+            out[m, 1, j] = (width - cx) * z - fx * x  # u < W
+            out[m, 2, j] = fy * y + cy * z  # v >= 0
+            out[m, 3, j] = (height - cy) * z - fy * y  # v < H
+            out[m, 4, j] = z  # z >= d_min
+            out[m, 5, j] = -z  # z <= d_max
+        for k in range(6):
+            out[m, k, 3] = -(out[m, k, 0] * r[0, 3] + out[m, k, 1] * r[1, 3] + out[m, k, 2] * r[2, 3])
+        out[m, 4, 3] -= d_min
+        out[m, 5, 3] += d_max
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def may_hide_in_view(lo, hi, poses, fx, fy, cx, cy, width, height, out) -> None:
+    """out[m, k] = False where occluder k's bounding box [lo[k], hi[k]] lies wholly outside one side
+    plane of pose m's viewing pyramid, or behind the camera: it cannot hide a point in the field of
+    view (the segment from the apex to a point of the convex pyramid stays inside it)."""
+    for m in range(poses.shape[0]):
+        r = poses[m]
+        for k in range(lo.shape[0]):
+            behind = left = top = right = bottom = True
+            for corner in range(8):
+                px = hi[k, 0] if corner & 1 else lo[k, 0]
+                py = hi[k, 1] if corner & 2 else lo[k, 1]
+                pz = hi[k, 2] if corner & 4 else lo[k, 2]
+                dx, dy, dz = px - r[0, 3], py - r[1, 3], pz - r[2, 3]
+                x = dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0]
+                y = dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1]
+                z = dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2]
+                uz = fx * x + cx * z
+                vz = fy * y + cy * z
+                behind &= z < 0.0
+                left &= uz < 0.0
+                top &= vz < 0.0
+                right &= uz > width * z
+                bottom &= vz > height * z
+            out[m, k] = not (behind or left or top or right or bottom)

@@ -138,12 +138,22 @@ def keep_in_world(positions: np.ndarray, world: WorldMap, cfg: MotionConfig) -> 
     taken in order (a particle lifted onto one may land inside the next). Compiled (numba): one
     pass over the particles.
     """
-    z_max = cfg.target_height_range[1]
-    lift = cfg.surface_clearance
-    boxes = [np.concatenate([box.lower, box.upper]) for box in world.obstacles if not box.upper[2] + lift > z_max]
+    global _resting
     if positions.dtype != np.float64 or positions.ndim != 2 or positions.shape[1] != 3:
         raise InvalidInputError(f"positions: expected a float64 (N, 3) array, got {positions.dtype} {positions.shape}")
-    _keep_in_world(positions, np.asarray(world.bounds, dtype=np.float64), np.array(boxes, dtype=np.float64).reshape(-1, 6), float(lift))
+    lift = float(cfg.surface_clearance)
+    z_max = float(cfg.target_height_range[1])
+    cached = _resting  # one tuple, read and replaced whole (threads may share it)
+    if cached is None or cached[0] is not world or cached[1] != z_max or cached[2] != lift:
+        boxes = [np.concatenate([box.lower, box.upper]) for box in world.obstacles if not box.upper[2] + lift > z_max]
+        cached = _resting = (world, z_max, lift, np.asarray(world.bounds, dtype=np.float64), np.array(boxes, dtype=np.float64).reshape(-1, 6))
+    _keep_in_world(positions, cached[3], cached[4], lift)
+
+
+_resting: tuple | None = None
+"""(world, z_max, lift, bounds, resting boxes) of the last call of :func:`keep_in_world`: a world
+is immutable and the agent passes the same one every cycle (the reference held here keeps its
+identity from being reused)."""
 
 
 def check_context_belief(context_belief: np.ndarray) -> np.ndarray:

@@ -88,25 +88,9 @@ def _frustum_planes(poses: np.ndarray, intrinsics: CameraIntrinsics, cfg: Sensor
     likewise for v; then z >= d_min and z <= d_max. Each condition is a plane n.p - n.c - offset
     (>= or >) 0, in this order (the compiled test of :mod:`tracker._visibility` reads them so).
     """
-    r = poses[:, :3, :3]
-    c = poses[:, :3, 3]
-    rx, ry, rz = r[:, :, 0], r[:, :, 1], r[:, :, 2]
     k = intrinsics
     planes = np.empty((poses.shape[0], 6, 4))
-    normals = planes[:, :, :3]
-    np.multiply(k.fx, rx, out=normals[:, 0])
-    normals[:, 0] += k.cx * rz  # u >= 0
-    np.multiply(k.width - k.cx, rz, out=normals[:, 1])
-    normals[:, 1] -= k.fx * rx  # u < W
-    np.multiply(k.fy, ry, out=normals[:, 2])
-    normals[:, 2] += k.cy * rz  # v >= 0
-    np.multiply(k.height - k.cy, rz, out=normals[:, 3])
-    normals[:, 3] -= k.fy * ry  # v < H
-    normals[:, 4] = rz  # z >= d_min
-    np.negative(rz, out=normals[:, 5])  # z <= d_max
-    planes[:, :, 3] = -np.einsum("mki,mi->mk", normals, c)
-    planes[:, 4, 3] -= cfg.d_min
-    planes[:, 5, 3] += cfg.d_max
+    _visibility.frustum_planes(poses, k.fx, k.fy, k.cx, k.cy, float(k.width), float(k.height), cfg.d_min, cfg.d_max, planes)
     return planes
 
 
@@ -147,24 +131,14 @@ def in_fov(points: np.ndarray, poses: np.ndarray, intrinsics: CameraIntrinsics, 
 
 def _may_hide_in_view(boxes: np.ndarray, spheres: np.ndarray, poses: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
     """(M, B + S) bool: False where the occluder's bounding box lies wholly outside one side plane
-    of the pose's viewing pyramid (or behind the camera). Such an occluder cannot hide any point in
-    the FOV: the segment from the apex to a point of the (convex) pyramid stays inside it."""
+    of the pose's viewing pyramid (or behind the camera); such an occluder cannot hide any point in
+    the FOV (:func:`tracker._visibility.may_hide_in_view`)."""
     lo = np.concatenate([boxes[:, :3], spheres[:, :3] - spheres[:, 3:]])
     hi = np.concatenate([boxes[:, 3:], spheres[:, :3] + spheres[:, 3:]])
-    corners = np.stack([np.where(np.array(bits, dtype=bool), hi, lo) for bits in np.ndindex(2, 2, 2)], axis=1)  # (K, 8, 3)
-    pc = np.einsum("mkcj,mji->mkci", corners[None] - poses[:, None, None, :3, 3], poses[:, :3, :3])  # (M, K, 8, 3)
-    x, y, z = pc[..., 0], pc[..., 1], pc[..., 2]
     k = intrinsics
-    uz = k.fx * x + k.cx * z
-    vz = k.fy * y + k.cy * z
-    outside = (
-        np.all(z < 0.0, axis=2)
-        | np.all(uz < 0.0, axis=2)
-        | np.all(vz < 0.0, axis=2)
-        | np.all(uz > k.width * z, axis=2)
-        | np.all(vz > k.height * z, axis=2)
-    )
-    return ~outside
+    out = np.empty((poses.shape[0], lo.shape[0]), dtype=bool)
+    _visibility.may_hide_in_view(lo, hi, poses, k.fx, k.fy, k.cx, k.cy, float(k.width), float(k.height), out)
+    return out
 
 
 def occluded(points: np.ndarray, origins: np.ndarray, occluders: Sequence[Occluder]) -> np.ndarray:
