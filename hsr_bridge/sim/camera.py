@@ -11,6 +11,7 @@ pixels and primitives is compiled (numba, :func:`_cast`), with the ray tests of 
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 
 import numba
@@ -143,7 +144,8 @@ class DepthCamera:
         self._scratch = np.empty((6, h, w))
         """Each frame's map-frame ray directions (rows 0-2) and their inverses (rows 3-5), written in
         place: a frame of 320 x 240 would otherwise allocate (and the allocator map and fault in)
-        3.7 MB of temporaries."""
+        3.7 MB of temporaries. :meth:`render` holds ``_lock`` while it uses them."""
+        self._lock = threading.Lock()
 
     def ray_directions(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Map-frame direction components (H, W) of every pixel ray for a camera pose T_map_camera."""
@@ -223,7 +225,11 @@ class DepthCamera:
             colors: (num_ids, 3) uint8 colours, required for ``rgb``.
             rgb: also produce a flat-shaded colour image.
         """
-        pose = np.asarray(pose, dtype=np.float64)
+        with self._lock:
+            return self._render(np.asarray(pose, dtype=np.float64), primitives, num_ids, colors=colors, rgb=rgb)
+
+    def _render(self, pose: np.ndarray, primitives: list[tuple[int, Primitive]], num_ids: int, *,
+                colors: np.ndarray | None, rgb: bool) -> RenderResult:
         h, w = self.intrinsics.height, self.intrinsics.width
         o = np.ascontiguousarray(pose[:3, 3])
         dx, dy, dz = self._directions(pose)

@@ -21,6 +21,8 @@ draws from another (one per candidate pixel).
 
 from __future__ import annotations
 
+import threading
+
 import numba
 import numpy as np
 
@@ -115,7 +117,8 @@ class DepthNoise:
         self.passthrough = params.exact and camera.depth_max_m >= camera.image_range_m
         self._drop, self._candidates = np.empty((0, 0), dtype=np.float32), np.empty(0, dtype=np.int64)
         """Each frame's dropout chances and candidate pixels, written in place (per-frame temporaries
-        of an image's size are mapped and faulted in anew by the allocator)."""
+        of an image's size are mapped and faulted in anew by the allocator), under ``_lock``."""
+        self._lock = threading.Lock()
 
     def apply(self, render: RenderResult) -> np.ndarray:
         """The measured (H, W) float32 depth of a render (the render's own array when nothing applies)."""
@@ -132,6 +135,12 @@ class DepthNoise:
         else:
             out = z.copy()
         lossy = any(self.surface_dropout[iid] > 0 for iid in render.rects)
+        with self._lock:
+            return self._dropouts(out, render, lossy)
+
+    def _dropouts(self, out: np.ndarray, render: RenderResult, lossy: bool) -> np.ndarray:
+        """Dropouts (surface and depth edge) and the depth range on the noisy depth ``out``, in place."""
+        p, z = self.params, render.depth
         if self._drop.shape != z.shape:
             self._drop, self._candidates = np.empty(z.shape, dtype=np.float32), np.empty(z.size, dtype=np.int64)
         drop, candidates = self._drop, self._candidates
