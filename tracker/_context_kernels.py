@@ -19,11 +19,12 @@ import numpy as np
 VISIBLE, IN_VIEW = 0, 4
 TRACK, SEARCH, ACTIVE_MOVE = 0, 1, 2
 BELOW_ONE = float(np.nextafter(1.0, 0.0))
+"""The largest double below 1: uniform numbers live in [0, BELOW_ONE]."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _unit(u: float) -> float:
-    """u clipped to [0, BELOW_ONE], as ``tracker.pomdp.unit_interval``."""
+    """u clipped to [0, BELOW_ONE]."""
     return min(max(u, 0.0), BELOW_ONE)
 
 
@@ -47,7 +48,9 @@ def step(states, random_numbers, actions, cum_transition, track_cells, person_ce
         c, rx, ry, tx, ty, k, seen = states[b, 0], states[b, 1], states[b, 2], states[b, 3], states[b, 4], states[b, 5], states[b, 6]
         a = actions[b]
         now = IN_VIEW if (c == VISIBLE and seen == 1) else c
-        # next context: a categorical draw from T_k(now, a, .), and the residual of the uniform
+        # next context: a categorical draw from T_k(now, a, .); the residual of the uniform inside
+        # the drawn category is itself uniform and independent of it, so the same number drives the
+        # four feature draws below (the trick of the reference DESPOT models)
         u = random_numbers[b]
         row = cum_transition[k, a, now]
         n = row.shape[0]

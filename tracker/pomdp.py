@@ -35,8 +35,6 @@ __all__ = [
     "search_budget",
     "BeliefDepletedError",
     "rollout_values",
-    "categorical_from_uniform",
-    "unit_interval",
     "group_mode",
 ]
 
@@ -144,37 +142,6 @@ def search_budget(planner, seconds: float) -> tuple[float | None, int]:
 
 class BeliefDepletedError(RuntimeError):
     """No particle of a belief is consistent with an observation."""
-
-
-BELOW_ONE = float(np.nextafter(1.0, 0.0))
-"""The largest double below 1: uniform numbers live in [0, BELOW_ONE]."""
-
-
-def unit_interval(u: np.ndarray) -> np.ndarray:
-    """``u`` clipped to [0, 1), as ``np.clip(u, 0, BELOW_ONE)`` but without its per-call overhead."""
-    return np.minimum(np.maximum(u, 0.0), BELOW_ONE)
-
-
-def categorical_from_uniform(cumulative: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Draw one category per row from cumulative probabilities with a given uniform number.
-
-    Args:
-        cumulative: (B, n) nondecreasing rows ending at 1.
-        u: (B,) uniform numbers in [0, 1).
-
-    Returns:
-        (index (B,) int64, residual (B,)): the category and the rescaled remainder of ``u`` inside it,
-        itself uniform in [0, 1) and independent of the index, so one random number can drive
-        several draws (the trick of the reference DESPOT models).
-    """
-    n = cumulative.shape[1]
-    idx = np.minimum((u[:, None] >= cumulative).sum(axis=1), n - 1).astype(np.int64, copy=False)
-    rows = np.arange(len(idx))
-    hi = cumulative[rows, idx]
-    lo = np.where(idx > 0, cumulative[rows, np.maximum(idx - 1, 0)], 0.0)
-    width = hi - lo
-    residual = np.where(width > 0, (u - lo) / np.where(width > 0, width, 1.0), 0.0)
-    return idx, unit_interval(residual)
 
 
 def group_mode(values: np.ndarray, groups: np.ndarray, num_groups: int, num_values: int, *, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
