@@ -212,3 +212,19 @@ def test_bad_input_is_rejected_with_a_clear_error():
     inp = _input(Context.VISIBLE, info_gain=(1.0, 2.0))
     with pytest.raises(InvalidInputError, match="info_gain"):
         planner.decide(inp)
+
+
+def test_the_compiled_step_rejects_rows_out_of_range_instead_of_reading_past_its_tables():
+    model = _model()  # 20 scenarios
+    s = _random_states(4, np.random.default_rng(3))
+    s[:, 5] = 0
+    bad = s.copy()
+    bad[2, 5] = 20  # no such scenario
+    with pytest.raises(InvalidInputError, match="row 2"):
+        model.step(bad, np.full(4, 0.5), int(Action.TRACK))
+    with pytest.raises(InvalidInputError, match="row 0"):
+        model.step(s, np.full(4, 0.5), 3)  # no such action
+    bad = s.copy()
+    bad[1, 0] = 4  # no such context
+    with pytest.raises(InvalidInputError, match="row 1"):
+        model.default_policy(bad, np.zeros(4, np.int64), 1)

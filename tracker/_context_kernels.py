@@ -30,7 +30,7 @@ def _unit(u: float) -> float:
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def step(states, random_numbers, actions, cum_transition, track_cells, person_cells, q_star, lim, feature_table, xi,
-         psi, reward_visible, info_gain, step_discount, step_length, next_states, rewards, observations) -> None:
+         psi, reward_visible, info_gain, step_discount, step_length, next_states, rewards, observations) -> int:
     """One step of every row.
 
     Args:
@@ -43,10 +43,16 @@ def step(states, random_numbers, actions, cum_transition, track_cells, person_ce
             the grid; an offset beyond it reads the table's edge).
         psi, reward_visible, info_gain, step_discount, step_length: the reward model.
         next_states, rewards, observations: (B, 7), (B,), (B,) outputs.
+
+    Returns:
+        -1, or the first row whose context, scenario or action is out of range (the outputs are
+        then incomplete).
     """
     for b in range(states.shape[0]):
         c, rx, ry, tx, ty, k, seen = states[b, 0], states[b, 1], states[b, 2], states[b, 3], states[b, 4], states[b, 5], states[b, 6]
         a = actions[b]
+        if not (0 <= c < 4 and 0 <= k < cum_transition.shape[0] and 0 <= a < 3):
+            return b
         now = IN_VIEW if (c == VISIBLE and seen == 1) else c
         # next context: a categorical draw from T_k(now, a, .); the residual of the uniform inside
         # the drawn category is itself uniform and independent of it, so the same number drives the
@@ -98,15 +104,19 @@ def step(states, random_numbers, actions, cum_transition, track_cells, person_ce
         observations[b] = obs
         kept = a == TRACK and now == IN_VIEW and c2 == VISIBLE
         rewards[b] = step_discount[a] * (psi * info_gain[a] + (reward_visible * step_length[a] if kept else 0.0))
+    return -1
 
 
 @numba.njit(cache=True, nogil=True)
-def default_policy(states, groups, num_groups, r_kas, out) -> None:
+def default_policy(states, groups, num_groups, r_kas, out) -> int:
     """out[g] = argmax_a of the sum over group g's rows of E r(s, a) (``r_kas`` (K, 3, 5)), the rows
-    summed in order as ``np.bincount`` does; ties go to the first action."""
+    summed in order as ``np.bincount`` does; ties go to the first action. Returns -1, or the first
+    row whose context, scenario or group is out of range."""
     sums = np.zeros((num_groups, 3))
     for b in range(states.shape[0]):
         c = states[b, 0]
+        if not (0 <= c < 4 and 0 <= states[b, 5] < r_kas.shape[0] and 0 <= groups[b] < num_groups):
+            return b
         now = IN_VIEW if (c == VISIBLE and states[b, 6] == 1) else c
         g = groups[b]
         for a in range(3):
@@ -117,3 +127,4 @@ def default_policy(states, groups, num_groups, r_kas, out) -> None:
             if sums[g, a] > sums[g, best]:
                 best = a
         out[g] = best
+    return -1

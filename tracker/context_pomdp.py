@@ -257,10 +257,14 @@ class ContextPOMDP(ModelDefaults):
         rewards = np.empty(b)
         obs = np.empty(b, np.int64)
         r = self.rewards
-        _context_kernels.step(states, np.ascontiguousarray(random_numbers, np.float64), actions, self._cum_transition,
-                              float(self.track_cells), self.person_cells, self._q_star, self._lim, self.observations.table,
-                              self._xi, float(r.psi), float(r.reward_visible), r.info_gain, r.step_discount, r.step_length,
-                              nxt, rewards, obs)
+        u = np.ascontiguousarray(random_numbers, np.float64)
+        if states.ndim != 2 or states.shape[1] != 7 or u.shape != (b,) or actions.shape != (b,):
+            raise InvalidInputError(f"step: expected (B, 7) states, (B,) random numbers and actions, got {states.shape}, {u.shape}, {actions.shape}")
+        bad = _context_kernels.step(states, u, actions, self._cum_transition, float(self.track_cells), self.person_cells, self._q_star,
+                                    self._lim, self.observations.table, self._xi, float(r.psi), float(r.reward_visible), r.info_gain,
+                                    r.step_discount, r.step_length, nxt, rewards, obs)
+        if bad >= 0:
+            raise InvalidInputError(f"step: row {bad} has a context, scenario or action out of range: {states[bad].tolist()}, action {actions[bad]}")
         return nxt, rewards, obs
 
     def observation_probability(self, observations, states, action):
@@ -280,8 +284,10 @@ class ContextPOMDP(ModelDefaults):
         """Per node: argmax_a of the node's mean expected one-step reward, the one-step argmax
         (compiled: :func:`tracker._context_kernels.default_policy`)."""
         out = np.empty(num_groups, np.int64)
-        _context_kernels.default_policy(np.ascontiguousarray(states, np.int64), np.ascontiguousarray(groups, np.int64), int(num_groups),
-                                        self._r_kas, out)
+        states = np.ascontiguousarray(states, np.int64)
+        bad = _context_kernels.default_policy(states, np.ascontiguousarray(groups, np.int64), int(num_groups), self._r_kas, out)
+        if bad >= 0:
+            raise InvalidInputError(f"default policy: row {bad} has a context, scenario or group out of range: {states[bad].tolist()}")
         return out
 
     def tail_value(self, states):
