@@ -28,6 +28,13 @@ def _unit(u: float) -> float:
     return min(max(u, 0.0), BELOW_ONE)
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _view_context(c: int, seen: int) -> int:
+    """The view-context of a state (``tracker.context_pomdp.view_contexts``): its context, or
+    IN_VIEW for Visible in the current view."""
+    return IN_VIEW if (c == VISIBLE and seen == 1) else c
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def step(states, random_numbers, actions, cum_transition, track_cells, person_cells, q_star, lim, feature_table, xi,
          psi, reward_visible, info_gain, step_discount, step_length, next_states, rewards, observations) -> int:
@@ -53,7 +60,7 @@ def step(states, random_numbers, actions, cum_transition, track_cells, person_ce
         a = actions[b]
         if not (0 <= c < 4 and 0 <= k < cum_transition.shape[0] and 0 <= a < 3):
             return b
-        now = IN_VIEW if (c == VISIBLE and seen == 1) else c
+        now = _view_context(c, seen)
         # next context: a categorical draw from T_k(now, a, .); the residual of the uniform inside
         # the drawn category is itself uniform and independent of it, so the same number drives the
         # four feature draws below (the trick of the reference DESPOT models)
@@ -117,7 +124,7 @@ def default_policy(states, groups, num_groups, r_kas, out) -> int:
         c = states[b, 0]
         if not (0 <= c < 4 and 0 <= states[b, 5] < r_kas.shape[0] and 0 <= groups[b] < num_groups):
             return b
-        now = IN_VIEW if (c == VISIBLE and states[b, 6] == 1) else c
+        now = _view_context(c, states[b, 6])
         g = groups[b]
         for a in range(3):
             sums[g, a] += r_kas[states[b, 5], a, now]

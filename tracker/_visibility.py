@@ -259,6 +259,15 @@ def hidden_from(points, origins, boxes, spheres, lo, hi, out) -> None:
             row[finite[k]] = hid[k]
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _optical(r, cx, cy, cz, px, py, pz):
+    """Optical-frame coordinates R^T (p - c) of the point p, R the (3, 3) upper-left of ``r``."""
+    dx, dy, dz = px - cx, py - cy, pz - cz
+    return (dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0],
+            dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1],
+            dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2])
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def depth_unhide(points, rotation, centre, fx, fy, cx, cy, sx, sy, depth, margin, row) -> None:
     """row[n] = False where the point n, seen so far (row[n] True), lies more than ``margin``
@@ -275,10 +284,7 @@ def depth_unhide(points, rotation, centre, fx, fy, cx, cy, sx, sy, depth, margin
     for i in range(points.shape[1]):
         if not row[i]:
             continue
-        dx, dy, dz = points[0, i] - centre[0], points[1, i] - centre[1], points[2, i] - centre[2]
-        x = dx * rotation[0, 0] + dy * rotation[1, 0] + dz * rotation[2, 0]
-        y = dx * rotation[0, 1] + dy * rotation[1, 1] + dz * rotation[2, 1]
-        z = dx * rotation[0, 2] + dy * rotation[1, 2] + dz * rotation[2, 2]
+        x, y, z = _optical(rotation, centre[0], centre[1], centre[2], points[0, i], points[1, i], points[2, i])
         col = min(max(int((fx * x / z + cx) * sx), 0), w - 1)
         line = min(max(int((fy * y / z + cy) * sy), 0), h - 1)
         measured = np.float64(depth[line, col])
@@ -318,10 +324,7 @@ def may_hide_in_view(lo, hi, poses, fx, fy, cx, cy, width, height, out) -> None:
                 px = hi[k, 0] if corner & 1 else lo[k, 0]
                 py = hi[k, 1] if corner & 2 else lo[k, 1]
                 pz = hi[k, 2] if corner & 4 else lo[k, 2]
-                dx, dy, dz = px - r[0, 3], py - r[1, 3], pz - r[2, 3]
-                x = dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0]
-                y = dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1]
-                z = dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2]
+                x, y, z = _optical(r, r[0, 3], r[1, 3], r[2, 3], px, py, pz)
                 uz = fx * x + cx * z
                 vz = fy * y + cy * z
                 behind &= z < 0.0
