@@ -22,6 +22,11 @@ With ``--log``, the run log is written with rotation on (:class:`hsr_bridge.runl
 a new part at ``--log-part-mib`` or ``--log-part-min`` minutes of log time), and its size per
 simulated hour, its parts and the largest part are printed.
 
+Before its first cycle the soak prepares the process as ``AgentRunner.start`` does
+(:meth:`tracker.AgentRunner.prepare`: the compiled code loaded, the start-up heap frozen out of the
+garbage collector). The collector's passes are timed per generation (count, largest, total), since a
+full pass lands inside whichever cycle happens to be running.
+
 Episodes restart (simulator reset, agent reset, stop released) whenever the scenario ends or the
 agent declares the target lost, so the agent object lives for the whole soak, which is what a leak
 would show in. Fails (exit status 1) when memory grew by more than ``--max-growth`` (10 %) from the
@@ -78,10 +83,15 @@ def _libc():
 _LIBC = _libc()
 
 
-def settle() -> None:
+def settle(collector: "CollectorClock | None" = None) -> None:
     """Collect garbage and hand free heap pages back to the OS (glibc ``malloc_trim``), so that the
-    resident size measures live memory rather than the allocator's high-water mark."""
+    resident size measures live memory rather than the allocator's high-water mark. The collection
+    is the soak's own, so ``collector`` does not count it."""
+    if collector is not None:
+        collector.counting = False
     gc.collect()
+    if collector is not None:
+        collector.counting = True
     if _LIBC is not None and hasattr(_LIBC, "malloc_trim"):
         _LIBC.malloc_trim(0)
 
@@ -129,6 +139,32 @@ def slope_per_hour(x_s: np.ndarray, y_bytes: np.ndarray) -> float:
     if len(x_s) < 2 or np.ptp(x_s) <= 0:
         return float("nan")
     return float(np.polyfit(x_s, y_bytes, 1)[0]) * HOUR_S / MIB
+
+
+class CollectorClock:
+    """Times every pass of Python's cyclic garbage collector, per generation (``gc.callbacks``)."""
+
+    def __init__(self) -> None:
+        self.count = np.zeros(3, np.int64)
+        self.largest = np.zeros(3)
+        self.total = np.zeros(3)
+        self._t0 = 0.0
+        self.counting = True
+
+    def __call__(self, phase: str, info: dict) -> None:
+        if not self.counting:
+            return
+        if phase == "start":
+            self._t0 = time.perf_counter()
+            return
+        g, dt = info["generation"], time.perf_counter() - self._t0
+        self.count[g] += 1
+        self.total[g] += dt
+        self.largest[g] = max(self.largest[g], dt)
+
+    def summary(self) -> str:
+        return "; ".join(f"generation {g}: {self.count[g]} passes, largest {self.largest[g] * 1e3:.1f} ms, "
+                         f"total {self.total[g]:.1f} s" for g in range(3))
 
 
 def print_windows(elapsed: np.ndarray, wall: np.ndarray, step: np.ndarray, cpu: np.ndarray, proc: np.ndarray,
@@ -202,6 +238,9 @@ def main(argv: list[str] | None = None) -> int:
     fit_s = min(FIT_S, total_s / 2)
     trace_s = fit_s if args.trace_minutes is None else min(args.trace_minutes * 60.0, total_s)
     stall_s = config.safety.cycle_stall_s
+    runner.prepare()  # as AgentRunner.start: compiled code loaded, start-up heap frozen
+    collector = CollectorClock()
+    gc.callbacks.append(collector)
     rss0 = rss_bytes()
     rss_warm, heap_warm, split_warm = None, None, None
     # Preallocated, so that the soak's own bookkeeping does not grow the heap it measures.
@@ -239,16 +278,16 @@ def main(argv: list[str] | None = None) -> int:
             print(f"FAIL: NaN in the context belief at cycle {cycles}", file=sys.stderr)
             return 1
         if rss_warm is None and elapsed >= args.warmup_s:
-            settle()
+            settle(collector)
             rss_warm, heap_warm, split_warm = rss_bytes(), heap_in_use(), rss_split()
         if args.tracemalloc and not tracing and elapsed >= total_s - trace_s:
             import tracemalloc
 
-            settle()
+            settle(collector)
             tracemalloc.start(TRACE_FRAMES)
             trace0, tracing = tracemalloc.take_snapshot(), True
         if elapsed >= next_sample:
-            settle()
+            settle(collector)
             heap = heap_in_use()
             rss = rss_bytes()
             log_bytes = writer.bytes_written() if writer is not None else np.nan
@@ -281,10 +320,10 @@ def main(argv: list[str] | None = None) -> int:
     if tracing:
         import tracemalloc
 
-        settle()
+        settle(collector)
         trace1 = tracemalloc.take_snapshot()
         tracemalloc.stop()
-    settle()
+    settle(collector)
     rss1, heap1, split1 = rss_bytes(), heap_in_use(), rss_split()
     base = rss_warm if rss_warm is not None else rss0
     growth = (rss1 - base) / base
@@ -301,6 +340,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{int(over.sum())} cycles over {stall_s:.1f} s"
               + (f" (median: {np.median(lat_wall[:n][over]) * 1e3:.0f} ms wall, {np.median(lat_cpu[:n][over]) * 1e3:.0f} ms "
                  f"CPU of the thread, {np.median(lat_proc[:n][over]) * 1e3:.0f} ms of the process)" if over.any() else ""))
+    print(f"garbage collector ({gc.get_freeze_count()} objects frozen at start): {collector.summary()}")
     print(f"memory at start:         {rss0 / MIB:.1f} MiB (process start), "
           f"{base / MIB:.1f} MiB (after {args.warmup_s:.0f} s warm-up)")
     print(f"memory at end:           {rss1 / MIB:.1f} MiB  (growth {100 * growth:+.1f} % of the warm-up figure)")

@@ -1,9 +1,11 @@
 """AR-DESPOT: optimal action on a toy POMDP (against brute-force expectimax), the blocker pruning of
 the trial (FindBlocker / ExploitBlockers on a hand-built tree, and on a search whose bounds are
-known), rollouts split by observation, anytime monotonicity, reproducibility, and the Tag CI check
-against a random policy."""
+known), rollouts split by observation, anytime monotonicity, reproducibility, the tree freed when
+the search returns, and the Tag CI check against a random policy."""
 
 from __future__ import annotations
+
+import gc
 
 import numpy as np
 import pytest
@@ -48,6 +50,29 @@ def test_more_trials_never_lower_the_root_lower_bound():
     assert all(b <= a + 1e-9 for a, b in zip(uppers, uppers[1:]))  # the gap closes from above too
     assert lowers[-1] > lowers[0]
     assert all(lo <= up + 1e-9 for lo, up in zip(lowers, uppers))
+
+
+def test_the_tree_is_freed_when_the_search_returns_not_left_to_the_cyclic_collector():
+    # Parent and child nodes refer to each other; left as cycles, each search's tree waits for
+    # the collector's oldest generation, and a long run holds several dead trees at once.
+    tag = Tag()
+    belief = tag.initial_belief_states(3, 500, np.random.default_rng(1))
+    opts = DespotOptions(num_scenarios=100, max_depth=30, time_budget_s=None, max_trials=25, rollout_depth=10)
+    gc.collect()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    gc.set_debug(gc.DEBUG_SAVEALL)
+    try:
+        res = Despot(tag, opts, np.random.default_rng(5)).search(belief)
+        gc.collect()
+        stranded = sum(isinstance(o, _Node) for o in gc.garbage)
+    finally:
+        gc.set_debug(0)
+        gc.garbage.clear()
+        if was_enabled:
+            gc.enable()
+    assert res.nodes > 100  # a real tree was built
+    assert stranded == 0
 
 
 def test_same_seed_same_tree():

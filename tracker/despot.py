@@ -210,6 +210,8 @@ class Despot:
         self.options = options
         self.rng = rng
         self._nodes = 0
+        self._tree: list[_Node] = []
+        """Every node of the tree being built, so that :meth:`_release` can cut its parent links."""
         self._deadline: float | None = None
         self._clock = time.perf_counter
 
@@ -229,31 +231,34 @@ class Despot:
         t_root = clock() if opt.predictive_stop else None
         self._streams = self.rng.random((k, opt.max_depth))
         self._nodes = 0
-        root = self._make_root(starts)
+        try:
+            root = self._make_root(starts)
 
-        t_wall, t_cpu = time.perf_counter(), time.process_time()
-        t0 = t_root if t_root is not None else clock()
-        self._clock = clock
-        self._deadline = t0 + opt.time_budget_s if (opt.predictive_stop and opt.time_budget_s is not None) else None
-        trials = 0
-        while True:  # ConstructTree: at least one trial, then the reference's stopping rules
-            leaf = self._explore(root)
-            self._backup(leaf)
-            trials += 1
-            if opt.max_trials > 0 and trials >= opt.max_trials:
-                break
-            # the time budget: stop when the mean trial time says the next trial would overrun
-            if opt.time_budget_s is not None and (clock() - t0) * (trials + 1) / trials >= opt.time_budget_s:
-                break
-            if root.mu - root.l <= opt.gap_epsilon:
-                break
-        elapsed, cpu = time.perf_counter() - t_wall, time.process_time() - t_cpu
+            t_wall, t_cpu = time.perf_counter(), time.process_time()
+            t0 = t_root if t_root is not None else clock()
+            self._clock = clock
+            self._deadline = t0 + opt.time_budget_s if (opt.predictive_stop and opt.time_budget_s is not None) else None
+            trials = 0
+            while True:  # ConstructTree: at least one trial, then the reference's stopping rules
+                leaf = self._explore(root)
+                self._backup(leaf)
+                trials += 1
+                if opt.max_trials > 0 and trials >= opt.max_trials:
+                    break
+                # the time budget: stop when the mean trial time says the next trial would overrun
+                if opt.time_budget_s is not None and (clock() - t0) * (trials + 1) / trials >= opt.time_budget_s:
+                    break
+                if root.mu - root.l <= opt.gap_epsilon:
+                    break
+            elapsed, cpu = time.perf_counter() - t_wall, time.process_time() - t_cpu
 
-        a_lower, a_upper = self._action_values(root)
-        if root.kids is None or root.l0 > np.max(a_lower):  # OptimalAction: the default move unless beaten
-            action = int(np.asarray(self.model.default_policy(root.states, np.zeros(len(root.states), np.int64), 1))[0])
-        else:
-            action = int(np.argmax(a_lower))
+            a_lower, a_upper = self._action_values(root)
+            if root.kids is None or root.l0 > np.max(a_lower):  # OptimalAction: the default move unless beaten
+                action = int(np.asarray(self.model.default_policy(root.states, np.zeros(len(root.states), np.int64), 1))[0])
+            else:
+                action = int(np.argmax(a_lower))
+        finally:
+            self._release()
         return SearchResult(
             action=action,
             lower_bound=float(root.l),
@@ -344,6 +349,20 @@ class Despot:
             cur = cur.parent
 
     # -- tree ---------------------------------------------------------------------------------
+    def _release(self) -> None:
+        """Drop the tree: cut every node's link to its parent, so that reference counting frees the
+        tree as soon as the search returns.
+
+        Parent and children refer to each other, so without this each tree would wait for Python's
+        cyclic garbage collector. The collector's oldest generation runs seldom, and a run of hours
+        then holds several dead trees at once: the process's memory steps up by tens of MiB in the
+        first minutes (the allocator keeps the pages), and the collector's pass over them lengthens a
+        cycle (``bench/soak.py``).
+        """
+        for node in self._tree:
+            node.parent = None
+        self._tree = []
+
     def _make_root(self, starts: np.ndarray) -> _Node:
         k = self.options.num_scenarios
         idx = np.arange(k)
@@ -351,7 +370,9 @@ class Despot:
         l0 = float(values.sum() / k)
         u0 = float(np.asarray(self.model.upper_bound(starts), dtype=np.float64).sum() / k)
         self._nodes = 1
-        return _Node(0, idx, starts, 1.0, l0, u0, max(l0, u0 - self.options.regularization), None)
+        root = _Node(0, idx, starts, 1.0, l0, u0, max(l0, u0 - self.options.regularization), None)
+        self._tree = [root]
+        return root
 
     def _rollout(self, states, groups, num_groups, idx, depth) -> np.ndarray:
         closed_form = self.model.default_policy_value(states, groups, num_groups)
@@ -415,6 +436,8 @@ class Despot:
             kids[a].append(_Node(depth, child_idx[bounds[j]:bounds[j + 1]], nxt[bounds[j]:bounds[j + 1]], (bounds[j + 1] - bounds[j]) / k,
                                  float(lsum[j]), float(usum[j]), float(musum[j]), b, disc=float(child_disc[j]), action=a))
         self._nodes += g
+        for a_kids in kids:
+            self._tree.extend(a_kids)
         b.kids = kids
 
     def _action_values(self, b: _Node) -> tuple[np.ndarray, np.ndarray]:

@@ -19,7 +19,7 @@ from .robot import Robot
 from .safety import Watchdog
 from .snapshot import Snapshot
 from .types import Command, Frame, InvalidInputError
-from .warmup import warm_up
+from .warmup import freeze_heap, warm_up
 
 __all__ = ["AgentRunner", "Listener"]
 
@@ -149,13 +149,23 @@ class AgentRunner:
             if snap is None:
                 time.sleep(self.idle_sleep_s)
 
+    def prepare(self) -> None:
+        """Make the process ready for real-time cycles (:mod:`tracker.warmup`): load the compiled
+        code, then exempt the start-up heap from the garbage collector's passes.
+
+        :meth:`start` calls it before the watchdog starts; a caller that drives :meth:`cycle` in
+        real time itself (``bench/soak.py``) calls it first. Each step runs once per process.
+        """
+        took = warm_up()  # loading the compiled code would stall the first cycle
+        if took > 2.0:
+            log.info("compiled the tracker's numba code in %.1f s (once after an install; later runs load it)", took)
+        freeze_heap()
+
     def start(self) -> None:
         """Run the loop in a background thread."""
         if self._thread is not None and self._thread.is_alive():
             return
-        took = warm_up()  # before the watchdog: loading the compiled code would stall the first cycle
-        if took > 2.0:
-            log.info("compiled the tracker's numba code in %.1f s (once after an install; later runs load it)", took)
+        self.prepare()  # before the watchdog: it would see the preparation as a stalled cycle
         if self._use_watchdog and self.watchdog is None:
             # Stops the base when the loop stalls or frames stop coming (thresholds in config.agent).
             self.watchdog = Watchdog(self.agent.config, self._send_stop)
