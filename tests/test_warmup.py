@@ -1,4 +1,5 @@
-"""The compiled code is loaded before a run: the agent's first cycle must not compile or load it."""
+"""The process is prepared before a run: the agent's first cycle must not compile or load the compiled
+code, and the start-up heap is frozen out of the garbage collector's passes."""
 
 import subprocess
 import sys
@@ -31,3 +32,35 @@ def test_warm_up_loads_every_compiled_specialisation_a_run_uses():
     assert line.endswith("new {}"), line
     used = int(line.split()[3])
     assert used >= 5  # visibility, hidden, cloud box, depth, keep_in_world, step, default policy
+
+
+FREEZE = textwrap.dedent("""
+    import gc
+    from hsr_bridge.sim import SimulatedHSR
+    from tracker.agent import TrackerAgent
+    from tracker.config import TrackerConfig
+    from tracker.runner import AgentRunner
+
+    config = TrackerConfig()
+    sim = SimulatedHSR(None, "occlusion", config, seed=0)
+    runner = AgentRunner(sim, TrackerAgent(config, world=sim.world.world_map(), seed=0), watchdog=False)
+    gc.collect()
+    before = len(gc.get_objects())
+    runner.start()
+    frozen, left = gc.get_freeze_count(), len(gc.get_objects())
+    runner.stop()
+    print("tracked", before, "frozen", frozen, "left", left)
+""")
+
+
+def test_start_freezes_the_start_up_heap_out_of_the_collectors_passes():
+    """In a fresh process: AgentRunner.start leaves the objects alive before it (modules, config,
+    agent, world) to no pass of the cyclic garbage collector, which would otherwise visit them all
+    (about 120,000, 60-90 ms a pass) inside some cycle."""
+    out = subprocess.run([sys.executable, "-c", FREEZE], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    _, before, _, frozen, _, left = out.stdout.split()[-6:]
+    before, frozen, left = int(before), int(frozen), int(left)
+    assert before > 50_000  # the imports alone
+    assert frozen >= 0.9 * before
+    assert left < 0.1 * before
