@@ -2,7 +2,8 @@
 
 The whole demo runs in-process (simulator, agent, runner, dashboard on a free port); the browser
 loads the page, sees the scene nodes, clicks Stop, chooses ActiveMove, has a bad marker refused
-with a notification, and an action from a second browser shows in the first; at 1600x900 what an
+with a notification, and an action from a second browser shows in the first; recolouring the point
+clouds links no shader program (which would hold up a Stop click); at 1600x900 what an
 operator needs (Stop, Override, the action, the context bars) is on screen without scrolling. A
 screenshot at 1600x900 taken during the scenario's occlusion is saved as a test artifact (``$ACTIVETRACK_ARTIFACTS`` or
 pytest's tmp dir); with ``ACTIVETRACK_SCREENSHOT=docs/dashboard.png`` it is written there too
@@ -275,3 +276,46 @@ def test_closing_and_reopening_the_browser_keeps_the_state(demo, browser):
         again.close()
         demo.agent.set_override("auto")
         demo.agent.remove_occluder(name)
+
+
+COUNT_PROGRAM_LINKS = """
+    window.__links = 0;   // programs linked, and of those the point clouds' (viser's point-cloud shader)
+    window.__cloudLinks = 0;
+    for (const C of [WebGLRenderingContext, WebGL2RenderingContext]) {
+        const link = C.prototype.linkProgram;
+        C.prototype.linkProgram = function (program) {
+            window.__links++;
+            const shaders = this.getAttachedShaders(program) || [];
+            if (shaders.some((sh) => (this.getShaderSource(sh) || '').includes('point_ball_norm'))) window.__cloudLinks++;
+            return link.call(this, program);
+        };
+    }
+"""
+
+
+def test_point_clouds_recoloured_every_cycle_compile_no_shader_program(demo, browser):
+    """The particles and candidates get new colours every cycle, and the browser builds each cloud's
+    material anew; the page must link no shader program meanwhile (each link makes the page wait
+    for the GPU, 100-300 ms with software WebGL, and a Stop click waits with it). Without the
+    scene's program keepers, three.js frees the point-cloud program with the old material and
+    links it again. Here the particles are also recoloured from the test, 24 times, so that the
+    churn does not depend on what the simulation is doing."""
+    p = browser.new_page(viewport={"width": 900, "height": 650})
+    rng = np.random.default_rng(0)
+    try:
+        p.add_init_script(COUNT_PROGRAM_LINKS)
+        p.goto(demo.url)
+        p.wait_for_function("!document.body.innerText.includes('Connecting')", timeout=60_000, polling=100)
+        wait_node(p, "/belief/particles")
+        time.sleep(3.0)  # the first frames compile what the scene needs once
+        links0 = p.evaluate("[window.__links, window.__cloudLinks]")
+        cloud = demo.dashboard.scene.particles
+        for _ in range(24):
+            cloud.colors = rng.integers(0, 256, (len(cloud.points), 3), dtype=np.uint8)
+            time.sleep(0.25)
+        time.sleep(1.0)
+        links1 = p.evaluate("[window.__links, window.__cloudLinks]")
+    finally:
+        p.close()
+    assert links0[1] > 0  # the counter sees the point clouds' programs
+    assert links1[1] - links0[1] == 0, f"point-cloud programs linked again: {links1[1] - links0[1]} (all: {links1[0] - links0[0]})"

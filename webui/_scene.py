@@ -92,6 +92,10 @@ LEGEND_ITEMS: tuple[tuple[str, str, str, bool], ...] = (
 the estimate, the taker and the true target are also labelled in the view."""
 
 
+_KEEPER_Z = -1.0e5
+"""Height (m) of the program keepers' points: beyond any view's far plane, so never on screen."""
+
+
 @dataclass(frozen=True)
 class SceneOptions:
     """Sizes and colours of the scene (display only; no tracker parameter lives here)."""
@@ -289,6 +293,17 @@ class SceneView:
         self.detections = s.add_point_cloud("/detections", points=np.zeros((1, 3), np.float32), colors=(0, 0, 0),
                                             point_size=0.08, precision="float32", point_shape="diamond",
                                             visible=False)
+        self.program_keepers = [
+            s.add_point_cloud(f"/program_keepers/{kind}", points=np.full((2, 3), _KEEPER_Z, np.float32), colors=colors,
+                              point_size=o.particle_size, precision="float32", point_shape="circle")
+            # two points: the browser takes colours of three values or fewer for one colour
+            for kind, colors in (("per_point", np.zeros((2, 3), np.uint8)), ("uniform", (0, 0, 0)))]
+        """Two point clouds that never change, one per kind of point-cloud material (colours per point
+        or one colour), drawn out of sight. The browser builds a point cloud's material anew whenever
+        its colours change, which the particles' and candidates' do every cycle, and three.js frees a
+        shader program with the last material using it. Compiling the program again waits for the
+        GPU to finish everything queued: with software WebGL 100-300 ms in which the page handles no
+        click, Stop included (``bench/stop_latency.py``). These two keep both programs in use."""
         self._occluder_boxes: list[Any] = []
         self._occluder_spheres: list[Any] = []
         self.target_nodes: dict[str, tuple[Any, Any, Any]] = {}  # several targets: (particles, estimate, label) each
