@@ -19,7 +19,7 @@ figures depend on what else runs on the machine.
 
 Usage::
 
-    python bench/stop_latency.py [--clicks 50] [--domain N] [--chromium /usr/bin/chromium]
+    python bench/stop_latency.py [--clicks 50] [--compositing gpu|software] [--domain N] [--chromium /usr/bin/chromium]
 
 Exit status 0 when every click got its zero Twist, 1 otherwise; the goal (p95 < 100 ms) is
 reported, not enforced.
@@ -41,12 +41,20 @@ from hsr_bridge.ros.spinning import SpinningNode
 
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = REPO / "assets" / "fake_hsr_params.yaml"
-LAUNCH_ARGS = [
-    "--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader-webgl", "--enable-unsafe-swiftshader",
+COMMON_ARGS = [
+    "--no-sandbox", "--use-gl=angle", "--enable-unsafe-swiftshader",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
     "--disable-background-timer-throttling", "--disable-renderer-backgrounding",
     "--disable-backgrounding-occluded-windows",
 ]
+COMPOSITING_ARGS = {
+    # SwiftShader (software GL) for WebGL and for the compositor, as a browser with a GPU composites
+    "gpu": ["--use-angle=swiftshader", "--ignore-gpu-blocklist"],
+    # SwiftShader for WebGL only, the page composited in software (Chromium's default without a GPU):
+    # every frame the 3D view's pixels are read back on the page's main thread, which waits there
+    # until the GPU process has drawn the frame
+    "software": ["--use-angle=swiftshader-webgl"],
+}
 GOAL_P95_S = 0.100
 
 
@@ -56,6 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID (default: from the process id, 1..100)")
     p.add_argument("--chromium", default=os.environ.get("ACTIVETRACK_CHROMIUM", "/usr/bin/chromium"))
     p.add_argument("--seed", type=int, default=4)
+    p.add_argument("--compositing", choices=tuple(COMPOSITING_ARGS), default="gpu",
+                   help="how the browser composites the page (default gpu: SwiftShader for WebGL and compositing)")
     return p
 
 
@@ -140,6 +150,16 @@ def _centre(locator) -> tuple[float, float]:
     return box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
 
 
+def _resume(button, clock: TwistClock, tries: int = 4) -> bool:
+    """Click Resume (waiting until nothing covers it) until the base turns again; True once it does."""
+    for _ in range(tries):
+        t = time.time()
+        button.click(timeout=10_000)
+        if clock.wait(lambda tw, t=t: tw[0] >= t and tw[1], 5.0) is not None:
+            return True
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.clicks < 1:
@@ -180,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
         from playwright.sync_api import sync_playwright
 
         with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=args.chromium, args=LAUNCH_ARGS, headless=True)
+            browser = pw.chromium.launch(executable_path=args.chromium, args=COMMON_ARGS + COMPOSITING_ARGS[args.compositing],
+                                        headless=True)
             holder, operator = _open(browser, url), _open(browser, url)
             # the holder: open the Teleop folder and keep the pointer down on "Turn left"
             holder.get_by_text("Teleop (hold to move)", exact=True).click()
@@ -188,15 +209,16 @@ def main(argv: list[str] | None = None) -> int:
             holder.mouse.move(hx, hy)
             holder.mouse.down()
             # the operator: the browser's own click time of every STOP
-            stop_xy = _centre(operator.get_by_role("button", name="STOP", exact=True))
-            resume_xy = _centre(operator.get_by_role("button", name="Resume", exact=True))
+            stop_button = operator.get_by_role("button", name="STOP", exact=True)
+            resume_button = operator.get_by_role("button", name="Resume", exact=True)
+            stop_xy = _centre(stop_button)
             operator.evaluate("""() => { window.__stopClicks = [];
                 document.addEventListener('click', (e) => {
                   const b = e.target.closest('button');
                   if (b && b.innerText.trim() === 'STOP') window.__stopClicks.push([performance.timeOrigin + e.timeStamp, Date.now()]);
                 }, true); }""")
             # `run` starts stopped: the first Resume releases it, and the held teleop turns the base
-            operator.mouse.click(*resume_xy)
+            resume_button.click()
             if clock.wait(lambda tw: tw[1], 60.0) is None:
                 print("stop_latency: the base never moved after the first Resume\n" + "\n".join(lines[-30:]), file=sys.stderr)
                 return 1
@@ -213,10 +235,16 @@ def main(argv: list[str] | None = None) -> int:
                         t_repress = time.time() + 3
                     time.sleep(0.005)
                 if not clock.moving_now():
-                    print(f"stop_latency: click {k}: the base is not moving; skipped", file=sys.stderr)
+                    with clock._lock:
+                        last = clock.twists[-1] if clock.twists else None
+                    print(f"stop_latency: click {k}: the base is not moving; skipped (last Twist "
+                          + ("never" if last is None else f"{time.time() - last[0]:.2f} s ago, {'moving' if last[1] else 'zero'}")
+                          + f"; `activetrack run` {'alive' if run.poll() is None else f'exited {run.returncode}'}; its last "
+                          f"lines: {[ln for ln in lines if 'websockets' not in ln][-6:]})", file=sys.stderr)
                     missed += 1
-                    operator.mouse.click(*resume_xy)
+                    _resume(resume_button, clock)
                     continue
+                stop_xy = _centre(stop_button)  # where STOP is now (the panel can reflow)
                 operator.mouse.move(*stop_xy)  # the pointer is on STOP; the click is the press and release
                 t0 = time.time()
                 operator.mouse.down()
@@ -225,8 +253,15 @@ def main(argv: list[str] | None = None) -> int:
                 if zero is None:
                     with clock._lock:
                         seen = [(round(t - t0, 3), m) for t, m in clock.twists if t >= t0]
+                    clicks = operator.evaluate("window.__stopClicks")
+                    handled = bool(clicks) and clicks[-1][0] / 1000.0 >= t0 - 0.01
+                    under = operator.evaluate("([x, y]) => { const e = document.elementFromPoint(x, y); "
+                                              "return e ? e.tagName + ' ' + (e.innerText || '').slice(0, 30) : 'nothing'; }",
+                                              list(stop_xy))
                     print(f"stop_latency: click {k}: the base did not stay stopped within 5 s: {len(seen)} twists, "
-                          f"{sum(m for _, m in seen)} moving, first {seen[:3]}, last {seen[-3:]}", file=sys.stderr)
+                          f"{sum(m for _, m in seen)} moving, first {seen[:3]}, last {seen[-3:]}; the page "
+                          f"{'handled' if handled else 'never handled'} the click; under the pointer: {under!r}",
+                          file=sys.stderr)
                     missed += 1
                 else:
                     latencies.append(zero[0] - t0)
@@ -234,8 +269,7 @@ def main(argv: list[str] | None = None) -> int:
                     if clicks and clicks[-1][0] / 1000.0 >= t0 - 0.01:
                         from_event.append(zero[0] - clicks[-1][0] / 1000.0)
                         from_handler.append(zero[0] - clicks[-1][1] / 1000.0)
-                operator.mouse.click(*resume_xy)
-                clock.wait(lambda tw, t=time.time(): tw[0] >= t and tw[1], 20.0)
+                _resume(resume_button, clock)
             holder.mouse.up()
             browser.close()
     finally:
@@ -253,7 +287,8 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     ms = [1000 * x for x in latencies]
     print(f"STOP click -> first zero Twist on cmd_vel (teleop held), {len(ms)} clicks ({missed} missed, teleop re-pressed "
-          f"{repressed} times), load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after, on {os.cpu_count()} CPUs:")
+          f"{repressed} times), {args.compositing} compositing, load average {load0:.2f} before, "
+          f"{os.getloadavg()[0]:.2f} after, on {os.cpu_count()} CPUs:")
     print(f"  p50 {_percentile(ms, 0.5):.0f} ms   p95 {_percentile(ms, 0.95):.0f} ms   max {max(ms):.0f} ms   "
           f"(goal p95 < {1000 * GOAL_P95_S:.0f} ms: {'met' if _percentile(ms, 0.95) < 1000 * GOAL_P95_S else 'NOT met'})")
     for what, xs in (("from the click event's timestamp (the browser got the release)", from_event),
