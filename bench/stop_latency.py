@@ -250,11 +250,11 @@ def main(argv: list[str] | None = None) -> int:
                 operator.mouse.down()
                 operator.mouse.up()
                 zero = clock.stopped_after(t0, settle_s=0.5, timeout_s=5.0)
+                clicks = operator.evaluate("window.__stopClicks")
+                handled = bool(clicks) and clicks[-1][0] / 1000.0 >= t0 - 0.01  # the page saw this click
                 if zero is None:
                     with clock._lock:
                         seen = [(round(t - t0, 3), m) for t, m in clock.twists if t >= t0]
-                    clicks = operator.evaluate("window.__stopClicks")
-                    handled = bool(clicks) and clicks[-1][0] / 1000.0 >= t0 - 0.01
                     under = operator.evaluate("([x, y]) => { const e = document.elementFromPoint(x, y); "
                                               "return e ? e.tagName + ' ' + (e.innerText || '').slice(0, 30) : 'nothing'; }",
                                               list(stop_xy))
@@ -265,8 +265,7 @@ def main(argv: list[str] | None = None) -> int:
                     missed += 1
                 else:
                     latencies.append(zero[0] - t0)
-                    clicks = operator.evaluate("window.__stopClicks")
-                    if clicks and clicks[-1][0] / 1000.0 >= t0 - 0.01:
+                    if handled:
                         from_event.append(zero[0] - clicks[-1][0] / 1000.0)
                         from_handler.append(zero[0] - clicks[-1][1] / 1000.0)
                 _resume(resume_button, clock)

@@ -16,8 +16,12 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-VISIBLE, IN_VIEW = 0, 4
-TRACK, SEARCH, ACTIVE_MOVE = 0, 1, 2
+from .types import Action, Context
+
+VISIBLE = int(Context.VISIBLE)
+IN_VIEW = 4
+"""The fifth view-context: Visible and in the current view (``tracker.context_pomdp``)."""
+TRACK, SEARCH, ACTIVE_MOVE = int(Action.TRACK), int(Action.SEARCH), int(Action.ACTIVE_MOVE)
 BELOW_ONE = float(np.nextafter(1.0, 0.0))
 """The largest double below 1: uniform numbers live in [0, BELOW_ONE]."""
 

@@ -75,7 +75,7 @@ __all__ = [
 
 _TRACK, _SEARCH, _ACTIVE_MOVE = int(Action.TRACK), int(Action.SEARCH), int(Action.ACTIVE_MOVE)
 _VISIBLE, _OCCLUDED, _DISAPPEARANCE = int(Context.VISIBLE), int(Context.OCCLUDED), int(Context.DISAPPEARANCE)
-_IN_VIEW = 4
+_IN_VIEW = _context_kernels.IN_VIEW
 """The fifth view-context: Visible and in the current view (Visible alone is out of view)."""
 _NUM_VIEW_CONTEXTS = 5
 _FROM_CONTEXT = np.array([0, 1, 2, 3, 0])
@@ -96,6 +96,10 @@ class ContextRewardModel:
     the sooner it comes the more it is worth, and losing the target on purpose to find it again
     earns nothing.
 
+    The reward of one sampled step is computed in the compiled step
+    (:func:`tracker._context_kernels.step`), from these attributes; :meth:`expected` is its
+    expectation over c'.
+
     Attributes:
         psi: the information gain's weight (``planner.psi``).
         reward_visible: R (``planner.reward_visible``).
@@ -109,12 +113,6 @@ class ContextRewardModel:
     info_gain: np.ndarray
     step_discount: np.ndarray
     step_length: np.ndarray
-
-    def reward(self, contexts: np.ndarray, next_contexts: np.ndarray, actions: int | np.ndarray) -> np.ndarray:
-        """(B,) r(s, a, c') of each row, s the view-context (:func:`view_contexts`); one action or (B,)."""
-        kept = (actions == _TRACK) & (contexts == _IN_VIEW) & (next_contexts == _VISIBLE)
-        gain = self.psi * self.info_gain[actions] + np.where(kept, self.reward_visible * self.step_length[actions], 0.0)
-        return self.step_discount[actions] * gain
 
     def expected(self, p_visible: np.ndarray) -> np.ndarray:
         """(K, 3, 5) expected r(s, a) from (K, 3, 5) p(c' = Visible | s, a), s the view-context."""
@@ -253,13 +251,13 @@ class ContextPOMDP(ModelDefaults):
         states = np.ascontiguousarray(states, np.int64)
         b = states.shape[0]
         actions = np.full(b, int(action), np.int64) if np.ndim(action) == 0 else np.ascontiguousarray(action, np.int64)
+        u = np.ascontiguousarray(random_numbers, np.float64)
+        if states.ndim != 2 or states.shape[1] != 7 or u.shape != (b,) or actions.shape != (b,):
+            raise InvalidInputError(f"step: expected (B, 7) states, (B,) random numbers and actions, got {states.shape}, {u.shape}, {actions.shape}")
         nxt = np.empty_like(states)
         rewards = np.empty(b)
         obs = np.empty(b, np.int64)
         r = self.rewards
-        u = np.ascontiguousarray(random_numbers, np.float64)
-        if states.ndim != 2 or states.shape[1] != 7 or u.shape != (b,) or actions.shape != (b,):
-            raise InvalidInputError(f"step: expected (B, 7) states, (B,) random numbers and actions, got {states.shape}, {u.shape}, {actions.shape}")
         bad = _context_kernels.step(states, u, actions, self._cum_transition, float(self.track_cells), self.person_cells, self._q_star,
                                     self._lim, self.observations.table, self._xi, float(r.psi), float(r.reward_visible), r.info_gain,
                                     r.step_discount, r.step_length, nxt, rewards, obs)

@@ -8,9 +8,9 @@ from the garbage collector.
 The per-pair visibility test, ``keep_in_world`` and the context POMDP's step are compiled on
 first use and cached next to their modules: the first process after an install compiles them
 (about 7 s on a 2-core machine), every later one loads them (about 0.5 s). Either would make the
-first agent cycle overrun the watchdog's ``safety.cycle_stall_s``, so :class:`tracker.AgentRunner`
-calls :func:`warm_up` before it starts its loop. It calls each compiled function once, on small
-inputs of the types the agent passes (float64 points and poses, a float32 depth image).
+first agent cycle overrun the watchdog's ``safety.cycle_stall_s``. :func:`warm_up` calls each
+compiled function once, on small inputs of the types the agent passes (float64 points and poses,
+a float32 depth image).
 
 **The start-up heap** (:func:`freeze_heap`). A full pass of Python's cyclic garbage collector visits
 every object it tracks, and one can fall into any cycle. After the imports (numba, numpy, the ROS
@@ -58,8 +58,7 @@ def warm_up() -> float:
                   cfg.motion)
     model = ContextPOMDP(cfg, grid_shape=(4, 4), resolution=0.5, info_gain=np.zeros(3), sight=np.ones((3, 1)), durations=np.ones(3))
     states = np.zeros((2, 7), np.int64)
-    model.step(states, np.full(2, 0.5), 0)
-    model.step(states, np.full(2, 0.5), np.array([0, 1], np.int64))
+    model.step(states, np.full(2, 0.5), np.array([0, 1], np.int64))  # one action or one per row: the same kernel
     model.default_policy(states, np.zeros(2, np.int64), 1)
     _done = True
     return time.perf_counter() - t0
